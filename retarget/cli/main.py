@@ -1,0 +1,27 @@
+"""The ``retarget`` command: registers one module per command."""
+
+from __future__ import annotations
+
+import typer
+
+from . import inspect_fk
+
+app = typer.Typer(
+    name="retarget",
+    help="Motion retargeting for Acclaim ASF/AMC clips: inspect, FK, IK pipelines, previews.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("inspect")(inspect_fk.inspect)
+app.command("fk")(inspect_fk.fk)
+
+# Commands added by later modules register here, one line each.
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()
