@@ -1,0 +1,140 @@
+"""Records of the solve stage: its configuration, its inputs (contacts) and its result."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..skeleton import Motion
+
+METHODS = ("pinv", "dls")
+LIMIT_POLICIES = ("hold", "clamp", "off")
+
+
+def _positive(key: str, value, integer: bool = False, allow_zero: bool = False):
+    kind = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value):
+        what = "an integer" if integer else "a number"
+        raise ConfigError(key, f"must be {what}, got {value!r}", value=value)
+    if value < 0 or (value == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(key, f"must be {bound}, got {value!r}", value=value)
+
+
+def _choice(key: str, value, choices):
+    if value not in choices:
+        raise ConfigError(
+            key, f"unknown value {value!r}; choices: {', '.join(choices)}", value=value, choices=choices
+        )
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """The ``[solver]`` table: how each frame's IK is iterated.
+
+    method : "pinv" (SVD pseudo-inverse, step-scaled: the seed's method) or "dls"
+        (damped least squares, damping grows near singularities)
+    step : scale of every update (1.0 = full Gauss-Newton step)
+    epsilon : [m] a contact is reached when its effector is this close to the target
+    max_iterations : iterations per frame at most
+    joint_limits : "hold" (never further outside the ASF range than the input),
+        "clamp" (plain clamp to the ASF range, the seed's) or "off"
+    damping : [m] DLS base damping
+    chunk_frames : frames solved together in one batch (bounds memory)
+    """
+
+    method: str = "dls"
+    step: float = 1.0
+    epsilon: float = 0.001
+    max_iterations: int = 100
+    joint_limits: str = "hold"
+    damping: float = 0.05
+    chunk_frames: int = 2048
+
+    def __post_init__(self):
+        _choice("solver.method", self.method, METHODS)
+        _choice("solver.joint_limits", self.joint_limits, LIMIT_POLICIES)
+        _positive("solver.step", self.step)
+        _positive("solver.epsilon", self.epsilon)
+        _positive("solver.max_iterations", self.max_iterations, integer=True)
+        _positive("solver.damping", self.damping, allow_zero=True)
+        _positive("solver.chunk_frames", self.chunk_frames, integer=True)
+
+
+@dataclass(frozen=True, eq=False)
+class ContactTargets:
+    """One resolved contact: where an effector must be, on which frames.
+
+    effector : bone whose END must reach the target
+    start : first bone of the chain (an ancestor of ``effector``, or "root")
+    frames : (K,) int, sorted unique 0-based frame indices where the contact is active
+    target : (K, 3) float [m] world position per active frame
+    weight : (K,) float in [0, 1], blend from the input position toward the target
+        (1 = on target; feet blend in and out); None means 1 everywhere
+    name : label for reports, e.g. "lhand" or "foot:ltoes"
+    """
+
+    effector: str
+    start: str
+    frames: np.ndarray
+    target: np.ndarray
+    weight: np.ndarray | None = None
+    name: str = ""
+
+    def __post_init__(self):
+        frames = np.asarray(self.frames)
+        if frames.ndim != 1 or (frames.size and not np.issubdtype(frames.dtype, np.integer)):
+            raise ValueError(f"contact {self.label}: frames must be a (K,) int array, got {frames.shape} {frames.dtype}")
+        frames = frames.astype(np.int64)
+        if frames.size and (frames[0] < 0 or np.any(np.diff(frames) <= 0)):
+            raise ValueError(f"contact {self.label}: frames must be sorted, unique and >= 0")
+        target = np.asarray(self.target, dtype=np.float64).reshape(-1, 3) if np.size(self.target) else np.zeros((0, 3))
+        if target.shape != (len(frames), 3):
+            raise ValueError(f"contact {self.label}: target must be ({len(frames)}, 3) [m], got {np.shape(self.target)}")
+        object.__setattr__(self, "frames", _readonly(frames))
+        object.__setattr__(self, "target", _readonly(target))
+        if self.weight is not None:
+            w = np.asarray(self.weight, dtype=np.float64)
+            if w.shape != (len(frames),) or not np.all((w >= 0) & (w <= 1)):
+                raise ValueError(f"contact {self.label}: weight must be ({len(frames)},) in [0, 1]")
+            object.__setattr__(self, "weight", _readonly(w))
+
+    @property
+    def label(self) -> str:
+        return self.name or self.effector
+
+    def weights(self) -> np.ndarray:
+        """(K,) float blend weights (ones when none were given)."""
+        return np.ones(len(self.frames)) if self.weight is None else self.weight
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """What the solver produced for one clip (before the stability check).
+
+    motion : the solved motion; frames with no active contact are the input pose exactly
+    active : (T,) bool, any contact active on the frame
+    error_m : (T,) float [m], max contact error over the active contacts (0 where free)
+    iterations : (T,) int, iterations used (0 where free)
+    converged : (T,) bool, every active contact within epsilon (True where free)
+    min_clearance_m : (T,) float [m], smallest clearance between chain bones and
+        obstacles, positive outside, negative = penetration (inf without obstacles)
+    jitter : dict of summary figures (frame-to-frame joint acceleration of input and
+        output over the active frames, [rad/frame^2]), for reports
+    """
+
+    motion: Motion
+    active: np.ndarray
+    error_m: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    min_clearance_m: np.ndarray
+    jitter: dict = field(default_factory=dict)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a.flags.writeable = False
+    return a
