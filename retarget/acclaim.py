@@ -212,6 +212,7 @@ def _parse_bones(body, path) -> list[dict]:
             if len(t) != 2:
                 raise ParseError(path, n, MSG_COUNT.format(what="name", need=1, got=len(t) - 1))
             cur["name"] = t[1]
+            cur["name_line"] = n
         elif k == "direction":
             cur["direction"] = _numbers(t[1:], 3, "direction", path, n)
         elif k == "length":
@@ -285,7 +286,7 @@ def _build_skeleton(head, root, bones, hierarchy, path) -> Skeleton:
     lines = {"root": None}
     for b in bones:
         if b["name"] in lines:
-            raise ParseError(path, b["line"], f"duplicate bone {b['name']!r}")
+            raise ParseError(path, b["name_line"], f"duplicate bone {b['name']!r}")
         names.append(b["name"])
         lines[b["name"]] = b["line"]
     index = {nm: i for i, nm in enumerate(names)}

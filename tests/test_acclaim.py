@@ -1,0 +1,270 @@
+"""ASF/AMC reading and writing: real CMU files, hand-checkable facts, round trips, bad input."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from retarget.acclaim import (
+    ParseWarning, format_amc, format_asf, parse_amc, parse_asf, read_amc, read_asf, representable, write_amc,
+)
+from retarget.errors import ParseError
+from tests.conftest import CMU, TINY_ASF, cmu_path
+
+CLIPS = {"01_01.amc": 2751, "02_01.amc": 343, "02_03.amc": 173, "02_04.amc": 483, "02_05.amc": 1854,
+         "02_06.amc": 2235, "03_01.amc": 432}
+
+
+@pytest.mark.parametrize("clip,frames", sorted(CLIPS.items()))
+def test_every_cmu_clip_loads(clip, frames):
+    sk = read_asf(cmu_path(clip[:2] + ".asf"))
+    m = read_amc(cmu_path(clip), sk)
+    assert m.n_frames == frames
+    assert m.first_frame == 1
+    assert np.isfinite(m.angles).all() and np.isfinite(m.root).all()
+    # The AMC lists root + the 28 bones with dofs, in its own order (not the ASF's).
+    assert len(m.bone_order) == 29
+    assert [sk.names[b] for b in m.bone_order[:4]] == ["root", "lowerback", "upperback", "thorax"]
+
+
+def test_asf_facts_checked_by_hand(sk02):
+    assert sk02.n_bones == 31
+    assert sk02.names[:3] == ("root", "lhipjoint", "lfemur")
+    assert sk02.units_length == 0.45
+    assert sk02.metres_per_unit == pytest.approx(0.056444, abs=1e-6)
+    assert sk02.dofs[0] == ("tx", "ty", "tz", "rx", "ry", "rz")
+    assert sk02.dofs[sk02.bone("lhipjoint")] == ()
+    assert sk02.dofs[sk02.bone("lfoot")] == ("rx", "rz")
+    assert sk02.dofs[sk02.bone("ltibia")] == ("rx",)
+    lf = sk02.bone("lfemur")
+    assert sk02.dof_limits[lf] == ((-160.0, 20.0), (-70.0, 70.0), (-60.0, 70.0))
+    np.testing.assert_allclose(np.rad2deg(sk02.limits[lf]), [[-160, 20], [-70, 70], [-60, 70]])
+    assert sk02.length[lf] == 7.59371
+    np.testing.assert_array_equal(sk02.direction[lf], [0.34202, -0.939693, 0])
+    np.testing.assert_array_equal(sk02.axis_values[lf], [0, 0, 20])
+    assert sk02.names[sk02.parents[lf]] == "lhipjoint"
+    assert [sk02.names[c] for c in sk02.children(sk02.bone("thorax"))] == ["lowerneck", "lclavicle", "rclavicle"]
+    # Unlimited dofs are (-inf, inf); bones without dofs are unmasked.
+    assert not sk02.dof_mask[sk02.bone("lhipjoint")].any()
+    assert sk02.dof_mask[sk02.bone("lfoot")].tolist() == [True, False, True]
+    # Exponent numbers like 7.62852e-016 parse.
+    assert abs(sk02.axis_values).max() < 1000
+
+
+def test_amc_values_checked_by_hand(sk02, walk):
+    # 02_01.amc frame 1: root 10.4194 16.7048 -30.1003 -2.48972 -9.82194 -3.00914
+    np.testing.assert_array_equal(walk.root[0], [10.4194, 16.7048, -30.1003])
+    np.testing.assert_array_equal(walk.angles[0, 0], np.deg2rad([-2.48972, -9.82194, -3.00914]))
+    # rclavicle -1.6201e-014 -1.43125e-014 (dofs ry rz)
+    rc = sk02.bone("rclavicle")
+    np.testing.assert_array_equal(walk.angles[0, rc], np.deg2rad([0, -1.6201e-14, -1.43125e-14]))
+    # lfoot -12.1104 13.478 (dofs rx rz): ry stays 0
+    lfoot = sk02.bone("lfoot")
+    np.testing.assert_array_equal(walk.angles[0, lfoot], np.deg2rad([-12.1104, 0, 13.478]))
+    assert walk.fps == 120 and walk.duration == pytest.approx(343 / 120)
+
+
+def test_amc_round_trip_is_bit_exact(sk02, walk):
+    again = parse_amc(format_amc(walk, sk02), sk02)
+    assert np.array_equal(again.angles, walk.angles) and np.array_equal(again.root, walk.root)
+    assert again.bone_order == walk.bone_order and again.header == walk.header
+    assert again.first_frame == walk.first_frame
+
+
+def test_round_trip_of_arbitrary_angles_after_snapping(sk02, walk, rng):
+    noisy = walk.with_changes(angles=walk.angles + rng.normal(0, 0.3, walk.angles.shape) * sk02.dof_mask)
+    snapped = representable(noisy)
+    assert np.abs(snapped.angles - noisy.angles).max() < 1e-15
+    again = parse_amc(format_amc(snapped, sk02), sk02)
+    assert np.array_equal(again.angles, snapped.angles)
+
+
+def test_radians_amc_round_trip(tiny, rng):
+    from retarget.skeleton import zero_motion
+
+    m = zero_motion(tiny, 5).with_changes(angle_unit="rad")
+    m = m.with_changes(angles=rng.normal(size=m.angles.shape) * tiny.dof_mask, root=rng.normal(size=(5, 3)))
+    text = format_amc(m, tiny)
+    assert ":RADIANS" in text
+    again = parse_amc(text, tiny)
+    assert np.array_equal(again.angles, m.angles) and again.angle_unit == "rad"
+
+
+@pytest.mark.parametrize("name", ["01.asf", "02.asf", "03.asf"])
+def test_asf_round_trip_is_bit_exact(name):
+    sk = read_asf(cmu_path(name))
+    again = parse_asf(format_asf(sk))
+    for field in ("parents", "direction", "length", "axis_values", "position", "limits", "C", "dof_mask"):
+        assert np.array_equal(getattr(sk, field), getattr(again, field)), field
+    assert again.names == sk.names and again.dofs == sk.dofs and again.dof_limits == sk.dof_limits
+    assert again.axis_order == sk.axis_order and again.hierarchy == sk.hierarchy
+
+
+def test_tiny_skeleton_orders_are_read_not_assumed(tiny):
+    assert tiny.dofs[0] == ("tx", "ty", "tz", "rz", "rx", "ry")
+    assert tiny.axis_order == ("ZXY", "ZXY", "XYZ", "YZX")
+    assert tiny.rot_order[0] == "ZXY" and tiny.rot_order[1] == "ZXY" and tiny.rot_order[2] == "YXZ"
+    assert tiny.dof_limits[3] == ((-math.inf, math.inf),)
+    m = parse_amc(":FULLY-SPECIFIED\n:DEGREES\n1\nroot 1 2 3 10 20 30\nupper 1 2 3\nlower 4 5\nhand 6\n", tiny)
+    np.testing.assert_array_equal(m.root[0], [1, 2, 3])
+    np.testing.assert_allclose(np.rad2deg(m.angles[0, 0]), [20, 30, 10])  # order RZ RX RY
+    np.testing.assert_allclose(np.rad2deg(m.angles[0, 1]), [2, 3, 1])  # dof rz rx ry
+    np.testing.assert_allclose(np.rad2deg(m.angles[0, 2]), [5, 4, 0])  # dof ry rx
+
+
+def test_root_order_with_rotations_first(tiny):
+    text = TINY_ASF.replace("order TX TY TZ RZ RX RY", "order RX RY RZ TX TY TZ")
+    sk = parse_asf(text)
+    m = parse_amc("1\nroot 10 20 30 1 2 3\nupper 0 0 0\nlower 0 0\nhand 0\n", sk)
+    np.testing.assert_array_equal(m.root[0], [1, 2, 3])
+    np.testing.assert_allclose(np.rad2deg(m.angles[0, 0]), [10, 20, 30])
+
+
+def test_translation_and_length_dofs_are_parsed(tiny):
+    text = TINY_ASF.replace("dof ry rx\n    limits (-10 150) (-60 60)", "dof tx ty tz l ry\n    limits (-1 1) (-1 1) (-1 1) (0 2) (-10 150)")
+    sk = parse_asf(text)
+    m = parse_amc("1\nroot 0 0 0 0 0 0\nupper 0 0 0\nlower 0.5 -0.25 1 0.75 30\nhand 0\n", sk)
+    lower = sk.bone("lower")
+    np.testing.assert_array_equal(m.translation[0, lower], [0.5, -0.25, 1])
+    assert m.stretch[0, lower] == 0.75
+    assert np.rad2deg(m.angles[0, lower, 1]) == pytest.approx(30)
+    again = parse_amc(format_amc(m, sk), sk)
+    assert np.array_equal(again.translation, m.translation) and np.array_equal(again.stretch, m.stretch)
+
+
+def test_comments_anywhere_crlf_and_spacing(tiny):
+    text = "#!OML:ASF x.asf\r\n# a comment\r\n:FULLY-SPECIFIED\r\n# between headers\r\n:DEGREES  \r\n1\r\n" \
+           "root 0 0 0  0 0 0   # trailing\r\n  upper 1e-016 2 3\r\n# inside a frame\r\nlower 4 5\r\nhand 6\r\n2\r\n" \
+           "root 0 0 0 0 0 0\r\nupper 1 2 3\r\nlower 4 5\r\nhand 7.5E+00\r\n"
+    m = parse_amc(text, tiny)
+    assert m.n_frames == 2 and m.header[0].startswith("#!OML")
+    assert np.rad2deg(m.angles[1, 3, 2]) == pytest.approx(7.5)
+
+
+# ----------------------------------------------------------------------------- bad input
+def _amc_err(text, sk):
+    with pytest.raises(ParseError) as e:
+        parse_amc(text, sk, "clip.amc")
+    return e.value
+
+
+def _asf_err(text):
+    with pytest.raises(ParseError) as e:
+        parse_asf(text, "bad.asf")
+    return e.value
+
+
+GOOD_AMC = ":FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 0 0 0 0 0\nupper 1 2 3\nlower 4 5\nhand 6\n" \
+           "2\nroot 0 0 0 0 0 0\nupper 1 2 3\nlower 4 5\nhand 6\n"
+
+
+def test_bad_amc_messages_name_file_line_and_problem(tiny):
+    e = _amc_err(GOOD_AMC.replace("lower 4 5\nhand 6\n2", "lower 4\nhand 6\n2"), tiny)
+    assert str(e) == "clip.amc:6: 'lower' needs 2 values, got 1"
+    assert (e.path, e.line) == ("clip.amc", 6)
+    e = _amc_err(GOOD_AMC.replace("hand 6\n2", "hand 6 7\n2"), tiny)
+    assert str(e) == "clip.amc:7: 'hand' needs 1 values, got 2"
+    e = _amc_err(GOOD_AMC.replace("upper 1 2 3\nlower 4 5\nhand 6\n2", "upper 1 x 3\nlower 4 5\nhand 6\n2"), tiny)
+    assert str(e) == "clip.amc:5: expected a number, found 'x'"
+    e = _amc_err(GOOD_AMC.replace("hand 6\n2", "hnd 6\n2"), tiny)
+    assert str(e).startswith("clip.amc:7: bone 'hnd' is not in the skeleton; bones with dofs: root, upper, lower, hand")
+    e = _amc_err(GOOD_AMC.replace("lower 4 5\nhand 6\n2", "lower nan 5\nhand 6\n2"), tiny)
+    assert e.line == 6 and "finite" in str(e)
+    e = _amc_err(GOOD_AMC.replace("hand 6\n2", "hand inf\n2"), tiny)
+    assert e.line == 7 and "finite" in str(e)
+
+
+def test_bad_amc_frames(tiny):
+    e = _amc_err(GOOD_AMC.replace("\n2\n", "\n3\n"), tiny)
+    assert str(e) == "clip.amc:8: frame number 3 follows 1: frames must be consecutive"
+    e = _amc_err(GOOD_AMC + "1\nroot 0 0 0 0 0 0\nupper 1 2 3\nlower 4 5\nhand 6\n", tiny)
+    assert "frame number 1 follows 2" in str(e)
+    e = _amc_err(GOOD_AMC.rsplit("hand", 1)[0], tiny)  # truncated: last frame lacks a bone
+    assert str(e) == "clip.amc:8: frame 2 lacks bones hand (truncated file?)"
+    e = _amc_err(GOOD_AMC.replace("hand 6\n2", "hand 6\nhand 6\n2"), tiny)
+    assert "appears twice in frame 1" in str(e)
+    e = _amc_err(":FULLY-SPECIFIED\n:DEGREES\n", tiny)
+    assert "no frames" in str(e)
+    e = _amc_err(":FULLY-SPECIFIED\nroot 0 0 0 0 0 0\n", tiny)
+    assert str(e) == "clip.amc:2: expected a frame number, found 'root'"
+
+
+def test_empty_binary_and_truncated_files(tmp_path, tiny):
+    (tmp_path / "empty.amc").write_bytes(b"")
+    with pytest.raises(ParseError, match=r"^empty.amc: empty file"):
+        read_amc(tmp_path / "empty.amc", tiny)
+    (tmp_path / "bin.asf").write_bytes(b"\x7fELF\x02\x01\x00\x00garbage\xff\xfe")
+    with pytest.raises(ParseError, match=r"^bin.asf:1: binary data"):
+        read_asf(tmp_path / "bin.asf")
+    (tmp_path / "latin.asf").write_bytes(b":version 1.10\n:name \xe9\xff\n")
+    with pytest.raises(ParseError, match=r"^latin.asf:2: not UTF-8"):
+        read_asf(tmp_path / "latin.asf")
+    cut = cmu_path("02.asf").read_text()[:2000]
+    (tmp_path / "cut.asf").write_text(cut)
+    with pytest.raises(ParseError, match=r"^cut.asf:\d+: "):
+        read_asf(tmp_path / "cut.asf")
+
+
+def test_bad_asf_messages():
+    e = _asf_err(TINY_ASF.replace("    root upper\n", "    root uper\n"))
+    assert str(e).startswith("bad.asf:44: hierarchy names unknown bone 'uper'; bones: root, upper, lower, hand")
+    e = _asf_err(TINY_ASF.replace("    root upper\n    upper lower\n", "    upper lower\n    lower upper\n")
+                 .replace("    lower hand\n", "    root hand\n"))
+    assert "two parents" in str(e) or "cycle" in str(e)
+    e = _asf_err(TINY_ASF.replace("name lower", "name upper"))
+    assert str(e) == "bad.asf:26: duplicate bone 'upper'"
+    e = _asf_err(TINY_ASF.replace("limits (-10 150) (-60 60)", "limits (-10 150)"))
+    assert str(e) == "bad.asf:31: bone 'lower' has 2 dofs but 1 limits"
+    e = _asf_err(TINY_ASF.replace("length 1.5", "length 1.5x"))
+    assert str(e) == "bad.asf:28: expected a number, found '1.5x'"
+    e = _asf_err(TINY_ASF.replace("direction 0.6 0.8 0", "direction 0.6 0.8"))
+    assert str(e) == "bad.asf:27: direction needs 3 values, got 2"
+    e = _asf_err(TINY_ASF.replace("length 2", "length nan"))
+    assert "finite" in str(e)
+    e = _asf_err(TINY_ASF.replace("    dof rz\n", "    dof rz qq\n"))
+    assert "unknown dof 'qq'" in str(e)
+    e = _asf_err(TINY_ASF.replace("    length 0.5\n", "    lenght 0.5\n"))
+    assert str(e).startswith("bad.asf:37: unknown bone keyword 'lenght'; expected one of id, name, direction")
+    e = _asf_err(TINY_ASF.replace("axis 0 30 0 XYZ", "axis 0 30 0 XYQ"))
+    assert "order must be letters from XYZ" in str(e)
+
+
+def test_cycle_is_reported():
+    text = TINY_ASF.replace("    root upper\n    upper lower\n    lower hand\n",
+                            "    root hand\n    upper lower\n    lower upper\n")
+    e = _asf_err(text)
+    assert "two parents" not in str(e)
+    assert "cycle" in str(e)
+
+
+def test_unknown_section_is_a_warning_not_an_error():
+    text = TINY_ASF.replace(":root", ":skin skin.obj\n:root")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        sk = parse_asf(text, "s.asf")
+    assert sk.n_bones == 4
+    assert any(isinstance(x.message, ParseWarning) and "unknown section ':skin'" in str(x.message) for x in w)
+
+
+def test_write_amc_refuses_nan(tiny):
+    from retarget.skeleton import zero_motion
+
+    m = zero_motion(tiny, 2)
+    bad = m.angles.copy()
+    bad[1, 1, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        format_amc(m.with_changes(angles=bad), tiny)
+
+
+def test_written_file_is_atomic_and_complete(tmp_path, sk02, walk):
+    out = tmp_path / "sub" / "w.amc"
+    write_amc(walk, sk02, out)
+    assert not list(out.parent.glob("*.tmp"))
+    assert np.array_equal(read_amc(out, sk02).angles, walk.angles)
+
+
+def test_cmu_folder_is_present():
+    assert (CMU / "02.asf").exists()
