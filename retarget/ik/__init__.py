@@ -6,6 +6,14 @@
 See docs/ik.md for the method, the joint-limit policies and the figures.
 """
 
+from .chains import Problem, build_problem
 from .config import LIMIT_POLICIES, METHODS, ContactTargets, Solution, SolverConfig
+from .jacobian import chain_fk, contact_jacobian, effector_jacobian, problem_jacobian
+from .limits import allowed_range
+from .solve import activity, active_clearance, contact_errors, solve
 
-__all__ = ["LIMIT_POLICIES", "METHODS", "ContactTargets", "Solution", "SolverConfig"]
+__all__ = [
+    "LIMIT_POLICIES", "METHODS", "ContactTargets", "Problem", "Solution", "SolverConfig",
+    "active_clearance", "activity", "allowed_range", "build_problem", "chain_fk", "contact_errors",
+    "contact_jacobian", "effector_jacobian", "problem_jacobian", "solve",
+]

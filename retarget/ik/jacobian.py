@@ -1,0 +1,176 @@
+"""Chain forward kinematics and Jacobians, batched over frames (frames-last arrays).
+
+Inside the solver every per-frame array keeps frames on the LAST axis, ``(..., F)``,
+so each scalar operation runs over contiguous frames (the layout of
+:mod:`retarget.kinematics`). A bone's frame is carried as ``H_b = (W_b C_b)^T``; the
+world axis of a rotational dof is row ``k`` of ``H`` right after that dof's rotation
+is applied (the intermediate Euler axis), so the Jacobian column of a dof is
+
+    J[:, v] = axis_v x (p - joint_v)          [file units / rad]
+
+for a point ``p`` moved by the dof (``joint_v`` = start of the dof's bone), 0 otherwise.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import RetargetError
+from ..kinematics import Pose, dof_table, forward_kinematics
+from ..skeleton import Skeleton
+from .chains import _OTHER, Problem, build_problem
+
+
+class ChainPose(NamedTuple):
+    """Pose of the FK-set bones on F frames (frames last, file units).
+
+    H : (B, 3, 3, F) float, ``(W_b C_b)^T``
+    start, end : (B, 3, F) float [file units]
+    axes : (n, 3, F) float, world axis of every column's dof
+    """
+
+    H: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    axes: np.ndarray
+
+
+class Base(NamedTuple):
+    """Input-pose data the chain FK starts from, for slots whose parent is outside the set.
+
+    H : (S, 3, 3, F) float, ``(W_parent C_b)^T`` per base slot (the root: ``C_root^T``)
+    start : (S, 3, F) float [file units]
+    """
+
+    H: np.ndarray
+    start: np.ndarray
+
+    def take(self, keep: np.ndarray) -> "Base":
+        return Base(self.H[..., keep], self.start[..., keep])
+
+
+def base_slots(pr: Problem) -> np.ndarray:
+    return np.flatnonzero(pr.parent_slot < 0)
+
+
+def base_from_pose(sk: Skeleton, pr: Problem, pose: Pose) -> Base:
+    """The :class:`Base` of a chunk from its input pose (frames-first ``Pose``)."""
+    slots = base_slots(pr)
+    F = pose.start.shape[0]
+    H = np.empty((len(slots), 3, 3, F))
+    start = np.empty((len(slots), 3, F))
+    for i, s in enumerate(slots):
+        b = int(pr.bones[s])
+        if b == 0:
+            H[i] = sk.C[0].T[:, :, None]
+        else:
+            A = pose.rotation[:, int(sk.parents[b])] @ sk.C[b]  # (F, 3, 3) = W_p C_b
+            H[i] = A.transpose(2, 1, 0)
+        start[i] = pose.start[:, b].T
+    return Base(H, start)
+
+
+def check_supported(sk: Skeleton, pr: Problem, motion) -> None:
+    """Chain bones with ``tx ty tz l`` dofs are not handled by the chain FK: say so."""
+    bad = [sk.names[b] for b in pr.bones if b != 0 and any(d.lower() in ("tx", "ty", "tz", "l") for d in sk.dofs[b])]
+    if bad:
+        raise RetargetError(f"IK chains through bones with translation/length dofs are not supported: {', '.join(bad)}")
+
+
+def chain_fk(pr: Problem, base: Base, q: np.ndarray) -> ChainPose:
+    """Recompute the FK-set bones from the base for column values ``q`` (n, F) [rad]."""
+    B, n, F = len(pr.bones), pr.n, q.shape[-1]
+    H = np.empty((B, 3, 3, F))
+    start = np.empty((B, 3, F))
+    end = np.empty((B, 3, F))
+    axes = np.empty((n, 3, F))
+    cos, sin = np.cos(q), np.sin(q)
+    nb = 0
+    for i in range(B):
+        h = H[i]
+        p = pr.parent_slot[i]
+        if p < 0:
+            h[...] = base.H[nb]
+            start[i] = base.start[nb]
+            nb += 1
+        else:
+            np.dot(pr.D[i].T, H[p].reshape(3, 3 * F), out=h.reshape(3, 3 * F))
+            start[i] = end[p]
+        for k, col in pr.steps[i]:
+            a, b = _OTHER[k]
+            c, s = cos[col], sin[col]
+            ra, rb = h[a].copy(), h[b]
+            h[a] *= c
+            h[a] += rb * s
+            rb *= c
+            rb -= ra * s
+            axes[col] = h[k]
+        np.add(start[i], np.dot(pr.u[i], h.reshape(3, 3 * F)).reshape(3, F), out=end[i])
+    return ChainPose(H, start, end, axes)
+
+
+def _cross_rows(a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``a x d`` for (..., 3, F) arrays, returned as (3, ..., F)."""
+    ax, ay, az = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    dx, dy, dz = d[..., 0, :], d[..., 1, :], d[..., 2, :]
+    return np.stack([ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx])
+
+
+def contact_jacobian(pr: Problem, fk: ChainPose) -> np.ndarray:
+    """Stacked effector Jacobians, (3C, n, F) [file units / rad], rows contact-major."""
+    joints = fk.start[pr.var_slot]  # (n, 3, F)
+    rows = []
+    for e in pr.effector_slot:
+        Jc = _cross_rows(fk.axes, fk.end[e][None] - joints)  # (3, n, F)
+        Jc *= pr.affects[:, e][None, :, None]
+        rows.append(Jc)
+    return np.concatenate(rows, axis=0) if rows else np.zeros((0, pr.n, fk.axes.shape[-1]))
+
+
+def point_jacobian(pr: Problem, fk: ChainPose, slots: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Jacobians of points carried by bones, (P, 3, n, F) [file units / rad].
+
+    slots : (P,) int, FK slot of the bone carrying each point
+    points : (P, 3, F) float [file units]
+    """
+    joints = fk.start[pr.var_slot]  # (n, 3, F)
+    d = points[:, None] - joints[None]  # (P, n, 3, F)
+    Jp = _cross_rows(np.broadcast_to(fk.axes[None], d.shape), d)  # (3, P, n, F)
+    Jp *= pr.affects[:, slots].T[None, :, :, None]
+    return Jp.transpose(1, 0, 2, 3)
+
+
+def effector_jacobian(sk: Skeleton, root, angles, start: str, effector: str):
+    """Jacobian of an effector's end w.r.t. its chain dofs, straight from full FK.
+
+    Uses the exact world axes of :func:`retarget.kinematics.forward_kinematics`.
+    root : (T, 3) [file units]; angles : (T, J, 3) [rad]
+    returns : (J (T, 3, n) [file units / rad], columns (n, 2) int of (bone, axis))
+    """
+    chain = set(sk.chain(start, effector))
+    e = sk.bone(effector)
+    pose = forward_kinematics(sk, root, angles, with_axes=True)
+    table = dof_table(sk)
+    cols = [i for i, (b, _) in enumerate(table) if b in chain]
+    bones = np.array([table[i][0] for i in cols], dtype=np.int64)
+    axes = pose.axes[:, cols]  # (T, n, 3)
+    d = pose.end[:, e][:, None] - pose.start[:, bones]
+    J = np.cross(axes, d).transpose(0, 2, 1)
+    return J, np.array([table[i] for i in cols], dtype=np.int64).reshape(-1, 2)
+
+
+def problem_jacobian(sk: Skeleton, root, angles, chains):
+    """Stacked contact Jacobian for ``chains = [(start, effector), ...]`` via the chain FK.
+
+    returns : (J (T, 3C, n) [file units / rad], columns (n, 2) of (bone, axis), Problem)
+    Columns of linking bones (not on any chain) are included; the solver holds them.
+    """
+    pr = build_problem(sk, chains)
+    angles = np.asanyarray(angles, dtype=np.float64)
+    pose = forward_kinematics(sk, root, angles)
+    base = base_from_pose(sk, pr, pose)
+    q = angles[:, pr.variables[:, 0], pr.variables[:, 1]].T.copy()
+    fk = chain_fk(pr, base, q)
+    return contact_jacobian(pr, fk).transpose(2, 0, 1), pr.variables, pr
