@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import inspect_fk
+from . import inspect_fk, run
 
 app = typer.Typer(
     name="retarget",
@@ -17,6 +17,7 @@ app.command("inspect")(inspect_fk.inspect)
 app.command("fk")(inspect_fk.fk)
 
 # Commands added by later modules register here, one line each.
+app.command("run")(run.run)
 
 
 def main() -> None:

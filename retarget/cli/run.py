@@ -1,0 +1,39 @@
+"""``retarget run``: a pipeline file over a folder of clips."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import EXIT_USAGE, fail, friendly_errors, is_tty
+
+
+def run(
+    pipeline: Annotated[Path, typer.Argument(help="pipeline file (TOML), e.g. pipelines/main.toml")],
+    clips: Annotated[Optional[Path], typer.Option(help="folder of .amc clips or one .amc; overrides [input] clips")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="output folder [default: ./out/<pipeline name>]")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="local worker processes [default: CPU count]; 1 runs in-process")] = None,
+    scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address, e.g. tcp://host:8786 (instead of local workers)")] = None,
+    resume: Annotated[bool, typer.Option("--resume/--no-resume", help="skip clips whose outputs are complete and match their inputs")] = True,
+) -> None:
+    """Run a pipeline over clips: solved AMC, report and pipeline.toml per clip, summary.json.
+
+    Exit code 0 when every clip is done, 1 when some clip failed (the others are still
+    done; reasons in summary.json), 2 for a bad command line or pipeline file.
+    """
+    from ..pipeline.runner import make_progress, prepare, run_job
+
+    if workers is not None and workers < 1:
+        fail(f"--workers: must be >= 1, got {workers}", EXIT_USAGE)
+    if workers is not None and scheduler:
+        fail("--workers and --scheduler exclude each other (the cluster decides its workers)", EXIT_USAGE)
+    with friendly_errors():
+        job = prepare(pipeline, clips)
+        out_dir = out if out is not None else Path("out") / pipeline.stem
+        result = run_job(job, out_dir, workers=workers, scheduler=scheduler, resume=resume,
+                         progress=lambda n: make_progress(n, is_tty()))
+    n, bad = len(result.clips), result.failed
+    typer.echo(f"{n - bad}/{n} clips ok, {bad} failed; outputs in {result.out} ({result.seconds:.1f} s)", err=True)
+    raise typer.Exit(result.exit_code)

@@ -1,0 +1,383 @@
+"""The pipeline file: TOML -> one frozen configuration record per stage, validated.
+
+A pipeline file is data (``tomllib``), never code. Every check that can be made before a
+clip starts is made here: unknown keys (naming the valid ones), wrong types, missing
+files, and -- once the skeletons the job will use are known -- unknown bones
+(:func:`validate_for_skeletons`). Relative paths resolve against the pipeline file's own
+folder and are stored absolute, so the record means the same thing in any process.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import importlib
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import ConfigError, RetargetError, SkeletonError, choices_text
+from ..ik.config import SolverConfig
+from ..stability import StabilityConfig
+
+SECTIONS = ("input", "solver", "stability", "contacts", "feet", "obstacles", "retarget", "render")
+TABLE_SECTIONS = ("input", "solver", "stability", "feet", "retarget", "render")
+ARRAY_SECTIONS = ("contacts", "obstacles")
+# Keys that hold file paths, per section: resolved against the pipeline file's folder.
+PATH_KEYS = {"contacts": ("target_file",), "obstacles": ("mesh",), "retarget": ("skeleton",)}
+
+
+def optional_module(name: str):
+    """A sibling module built by another part of the project, or None while it is absent.
+
+    Only the module's own absence counts as absent: an ImportError raised inside it
+    (a bug, a missing dependency) propagates.
+    """
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as e:
+        if e.name is not None and (name == e.name or name.startswith(e.name + ".")):
+            return None
+        raise
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    """The ``[input]`` table.
+
+    clips : absolute path of a folder of ``.amc`` files or of one ``.amc`` (None: give --clips)
+    skeleton : absolute path of one ASF used for every clip (None: pair each clip with
+        ``SS.asf`` beside it, or the only ``.asf`` in its folder)
+    fps : [frames/s] frame rate of the clips (AMC files do not store it)
+    metres_per_unit : [m per file unit] overrides ``0.0254 / :units length`` of the ASF
+    """
+
+    clips: str | None = None
+    skeleton: str | None = None
+    fps: float = 120.0
+    metres_per_unit: float | None = None
+
+    def __post_init__(self):
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            raise ConfigError("input.fps", f"must be a number > 0, got {self.fps!r}", value=self.fps)
+        m = self.metres_per_unit
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m) or m <= 0):
+            raise ConfigError("input.metres_per_unit", f"must be a number > 0, got {m!r}", value=m)
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """The ``[render]`` table: offscreen previews of each solved clip.
+
+    enabled : write previews (off when the table is absent)
+    every : render every Nth frame
+    size : (width, height) [pixels]
+    video : also write preview.mp4
+    """
+
+    enabled: bool = False
+    every: int = 10
+    size: tuple = (640, 480)
+    video: bool = True
+
+    def __post_init__(self):
+        if self.every < 1:
+            raise ConfigError("render.every", f"must be an integer >= 1, got {self.every!r}", value=self.every)
+        if len(self.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 16 for v in self.size):
+            raise ConfigError("render.size", f"must be [width, height], integers >= 16, got {list(self.size)!r}",
+                              value=self.size)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """A whole job's resolved configuration (picklable; sent to every worker).
+
+    path : absolute path of the pipeline file; base_dir : its folder
+    contacts, obstacles : the ``[[contacts]]`` / ``[[obstacles]]`` tables as plain dicts
+        (file paths made absolute); their modules resolve them per clip
+    feet, retarget : the stage records, or None when the table is absent
+    raw : every table as given after path resolution, for the written pipeline.toml
+    """
+
+    path: str
+    base_dir: str
+    input: InputConfig
+    solver: SolverConfig
+    stability: StabilityConfig
+    render: RenderConfig
+    contacts: tuple = ()
+    obstacles: tuple = ()
+    feet: object | None = None
+    retarget: object | None = None
+    raw: dict = field(default_factory=dict, compare=False)
+
+    def contact_tables(self) -> list[dict]:
+        return copy.deepcopy(list(self.contacts))
+
+    def obstacle_tables(self) -> list[dict]:
+        return copy.deepcopy(list(self.obstacles))
+
+    @property
+    def needs_solver(self) -> bool:
+        """True when some stage gives the IK solver work (contacts, feet or obstacles)."""
+        return bool(self.contacts or self.obstacles or (self.feet is not None and getattr(self.feet, "enabled", False)))
+
+
+# ------------------------------------------------------------------- type checks
+def _type_name(v) -> str:
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+            list: "an array", dict: "a table"}.get(type(v), type(v).__name__)
+
+
+def _coerce(key: str, value, default, path):
+    """Check ``value`` against the type of the field's default and convert lists to tuples."""
+    def bad(want):
+        raise ConfigError(key, f"must be {want}, got {_type_name(value)} {value!r}", value=value, path=path)
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            bad("true or false")
+    elif isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            bad("an integer")
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            bad("a number")
+        return float(value)
+    elif isinstance(default, str):
+        if not isinstance(value, str):
+            bad("a string")
+    elif isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            bad(f"an array like {list(default)!r}")
+        if default:
+            proto = default[0]
+            for v in value:
+                _coerce(key, v, proto, path)
+        return tuple(value)
+    return value
+
+
+def _valid_keys(cls) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls) if f.init]
+
+
+def check_keys(table: dict, valid, section: str, path) -> None:
+    """Raise ConfigError for the first key of ``table`` not in ``valid``, listing the valid keys."""
+    for k in table:
+        if k not in valid:
+            raise ConfigError(f"{section}.{k}" if section else k,
+                              f"unknown key; valid keys: {', '.join(valid)}", value=k, choices=valid, path=path)
+
+
+def build_section(cls, table, section: str, path, exclude=()):
+    """Build the frozen record ``cls`` from one TOML table, checking keys and types."""
+    if not isinstance(table, dict):
+        raise ConfigError(section, f"must be a table ([{section}]), got {_type_name(table)}", value=table, path=path)
+    valid = [k for k in _valid_keys(cls) if k not in exclude]
+    check_keys(table, valid, section, path)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kw = {}
+    for k, v in table.items():
+        f = fields[k]
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        kw[k] = _coerce(f"{section}.{k}", v, default, path)
+    try:
+        return cls(**kw)
+    except ConfigError as e:
+        raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
+    except (TypeError, ValueError) as e:
+        raise ConfigError(section, str(e), path=path) from None
+
+
+def _absolute(p) -> Path:
+    """An absolute, normalised path; symlinks are kept (a clip folder of links stays as named)."""
+    return Path(os.path.abspath(p))
+
+
+def _resolve(base: Path, value, key: str, path, must_exist=True) -> str:
+    if not isinstance(value, str) or not value:
+        raise ConfigError(key, f"must be a file path (a string), got {_type_name(value)} {value!r}", value=value, path=path)
+    p = _absolute(base / Path(value).expanduser())
+    if must_exist and not p.exists():
+        raise ConfigError(key, f"no such file or folder: {p}", value=value, path=path)
+    return str(p)
+
+
+# ------------------------------------------------------------------- loading
+def load_pipeline(path, clips_override=None) -> PipelineConfig:
+    """Read and validate a pipeline file (everything that does not need a skeleton).
+
+    ``clips_override`` (the ``--clips`` option, relative to the current folder) replaces
+    ``[input] clips``. Raises ConfigError (CLI exit 2) naming the key and valid choices.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("pipeline", f"no such pipeline file: {path}", value=str(path))
+    try:
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError("pipeline", "not UTF-8 text, expected a TOML pipeline file", path=path) from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError("pipeline", f"invalid TOML: {e}", path=path) from None
+    path = _absolute(path)
+    return config_from_dict(data, path.parent, path, clips_override)
+
+
+def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None) -> PipelineConfig:
+    """Validate parsed TOML ``data`` whose relative paths are relative to ``base_dir``."""
+    base = Path(base_dir)
+    check_keys(data, SECTIONS, "", path)
+    for s in TABLE_SECTIONS:
+        if s in data and not isinstance(data[s], dict):
+            raise ConfigError(s, f"must be a table ([{s}]), got {_type_name(data[s])}", value=data[s], path=path)
+    for s in ARRAY_SECTIONS:
+        if s in data and not (isinstance(data[s], list) and all(isinstance(t, dict) for t in data[s])):
+            raise ConfigError(s, f"must be an array of tables ([[{s}]])", value=data[s], path=path)
+    raw = copy.deepcopy(data)
+
+    inp = dict(raw.get("input", {}))
+    check_keys(inp, _valid_keys(InputConfig), "input", path)
+    if clips_override is not None:
+        p = _absolute(Path(clips_override).expanduser())
+        if not p.exists():
+            raise ConfigError("--clips", f"no such file or folder: {p}", value=str(clips_override))
+        inp["clips"] = str(p)
+    elif "clips" in inp:
+        inp["clips"] = _resolve(base, inp["clips"], "input.clips", path)
+    if "skeleton" in inp:
+        inp["skeleton"] = _resolve(base, inp["skeleton"], "input.skeleton", path)
+        if not Path(inp["skeleton"]).is_file():
+            raise ConfigError("input.skeleton", f"is a folder, expected an .asf file: {inp['skeleton']}", path=path)
+    if "clips" in inp:
+        c = Path(inp["clips"])
+        if c.is_file() and c.suffix.lower() != ".amc":
+            raise ConfigError("input.clips", f"expected a folder or an .amc file, got {c.name}", value=str(c), path=path)
+    raw["input"] = inp
+    input_cfg = build_section(InputConfig, inp, "input", path)
+
+    solver = build_section(SolverConfig, raw.get("solver", {}), "solver", path)
+    stability = build_section(StabilityConfig, raw.get("stability", {}), "stability", path)
+    render = build_section(RenderConfig, raw.get("render", {}), "render", path)
+
+    contacts = []
+    for i, t in enumerate(raw.get("contacts", [])):
+        for k in PATH_KEYS["contacts"]:
+            if k in t:
+                t[k] = _resolve(base, t[k], f"contacts[{i}].{k}", path)
+        contacts.append(t)
+    obstacles = []
+    for i, t in enumerate(raw.get("obstacles", [])):
+        for k in PATH_KEYS["obstacles"]:
+            if k in t:
+                t[k] = _resolve(base, t[k], f"obstacles[{i}].{k}", path)
+        obstacles.append(t)
+    if "retarget" in raw:
+        for k in PATH_KEYS["retarget"]:
+            if k in raw["retarget"]:
+                raw["retarget"][k] = _resolve(base, raw["retarget"][k], f"retarget.{k}", path)
+
+    feet = None
+    if "feet" in raw:
+        mod = _require("retarget.feet", "feet", path)
+        feet = build_section(mod.FeetConfig, raw["feet"], "feet", path)
+    retarget = None
+    if "retarget" in raw:
+        mod = _require("retarget.transfer", "retarget", path)
+        try:
+            retarget = mod.RetargetConfig.from_table(raw["retarget"], base)
+        except ConfigError as e:
+            raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
+
+    cfg = PipelineConfig(
+        path=str(path) if path else "", base_dir=str(base), input=input_cfg, solver=solver,
+        stability=stability, render=render, contacts=tuple(contacts), obstacles=tuple(obstacles),
+        feet=feet, retarget=retarget, raw=raw,
+    )
+    if cfg.needs_solver:
+        for mod, fn in (("retarget.ik", "solve"), ("retarget.stability", "check")):
+            if not hasattr(optional_module(mod), fn):
+                raise ConfigError("contacts" if contacts else "feet" if feet else "obstacles",
+                                  f"this stage needs {mod}.{fn}, which is not installed", path=path)
+    if render.enabled and optional_module("retarget.render") is None:
+        raise ConfigError("render.enabled", "previews need retarget.render, which is not installed; "
+                                            "set enabled = false", path=path)
+    if obstacles:
+        _require("retarget.obstacles", "obstacles", path)
+        build_obstacles(cfg)  # loads every mesh once: a bad file fails here, before any clip
+    if contacts:
+        _require("retarget.contacts", "contacts", path)
+    return cfg
+
+
+def _require(module: str, section: str, path):
+    mod = optional_module(module)
+    if mod is None:
+        raise ConfigError(section, f"[{section}] needs {module}, which is not installed", path=path)
+    return mod
+
+
+def build_obstacles(cfg: PipelineConfig) -> tuple:
+    """The ``[[obstacles]]`` entries as Obstacle objects (metres, world)."""
+    if not cfg.obstacles:
+        return ()
+    mod = importlib.import_module("retarget.obstacles")
+    out = []
+    for i, t in enumerate(cfg.obstacle_tables()):
+        try:
+            out.append(mod.obstacle_from_config(t, Path(cfg.base_dir), i))
+        except ConfigError as e:
+            raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
+    return tuple(out)
+
+
+# ------------------------------------------------------------------- skeleton checks
+def validate_for_skeletons(cfg: PipelineConfig, skeletons) -> None:
+    """Check every bone the pipeline names against each skeleton the job will solve on.
+
+    ``skeletons`` : iterable of Skeleton (with [retarget], the target skeleton). Raises
+    ConfigError naming the key (``contacts[0].effector``) and the valid bones.
+    """
+    for sk in skeletons:
+        if cfg.contacts:
+            mod = importlib.import_module("retarget.contacts")
+            try:
+                mod.validate_contacts(cfg.contact_tables(), sk, Path(cfg.base_dir))
+            except ConfigError as e:
+                raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
+        feet = cfg.feet
+        if feet is not None and getattr(feet, "enabled", False):
+            _check_feet(cfg, feet, sk)
+
+
+def _check_feet(cfg, feet, sk) -> None:
+    names = list(getattr(feet, "feet", ()))
+    starts = getattr(feet, "start", None)
+    for i, foot in enumerate(names):
+        if foot not in sk.index:
+            raise ConfigError("feet.feet", f"unknown bone {foot!r}; bones: {choices_text(sk.names)}",
+                              value=foot, choices=sk.names, path=cfg.path or None)
+        start = starts[i] if isinstance(starts, (list, tuple)) and i < len(starts) else starts
+        if isinstance(start, str):
+            try:
+                sk.chain(start, foot)
+            except SkeletonError as e:
+                raise ConfigError("feet.start", str(e), value=start, choices=e.choices, path=cfg.path or None) from None
+
+
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+__all__ = [
+    "InputConfig", "RenderConfig", "PipelineConfig", "load_pipeline", "config_from_dict",
+    "validate_for_skeletons", "build_obstacles", "optional_module", "file_sha256", "RetargetError",
+]

@@ -1,0 +1,298 @@
+"""The stages of one clip: load -> targets -> solve -> check -> render -> write.
+
+Each stage is a function from one frozen record to the next, so it can be run, tested
+and timed alone::
+
+    loaded = load(task, cfg)             # Loaded: skeleton + motion (retargeted if asked)
+    tg = targets(loaded, cfg)            # Targets: resolved contacts, foot plants, obstacles
+    solved = solve(tg, cfg)              # Solved: the IK Solution
+    result = check(solved, cfg)          # Result: the stability-checked final motion
+    previews = render(result, cfg, dir)  # preview files (when [render] enabled)
+    files = write(result, cfg, dir)      # <clip>.amc, report.json, pipeline.toml
+
+When a pipeline gives the solver nothing to do (no contacts, no enabled feet, no
+obstacles) the solve stage returns the input motion unchanged -- which is what the solver
+returns for frames without an active contact -- and every frame is "free".
+"""
+
+from __future__ import annotations
+
+import importlib
+import shutil
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..acclaim import atomic_write_text, format_amc, read_amc, read_asf, representable
+from ..skeleton import Motion, Skeleton
+from .config import PipelineConfig, build_obstacles, optional_module
+from ..acclaim import atomic_write_bytes
+from .outputs import dumps_toml, inside, report_bytes, resolved_dict
+
+INCHES_TO_METRES = 0.0254
+
+
+@dataclass(frozen=True)
+class ClipTask:
+    """One clip of a job: what a worker receives besides the configuration.
+
+    name : output folder name (sanitized clip base name); amc, asf : absolute paths
+    """
+
+    name: str
+    amc: str
+    asf: str
+
+
+@dataclass(frozen=True, eq=False)
+class Loaded:
+    """A clip read from disk. ``skeleton``/``motion`` are what the rest solves on
+    (the [retarget] target when given); ``source_*`` are the clip as read."""
+
+    task: ClipTask
+    skeleton: Skeleton
+    motion: Motion
+    source_skeleton: Skeleton
+    source_motion: Motion
+    skeleton_path: str
+    retarget: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Targets:
+    """Everything the solver must satisfy on this clip.
+
+    contacts : [[contacts]] resolved (ContactTargets, targets [m]); plants : foot-plant
+    contacts from [feet]; obstacles : Obstacle objects [m]
+    """
+
+    loaded: Loaded
+    contacts: tuple = ()
+    plants: tuple = ()
+    obstacles: tuple = ()
+    seconds: float = 0.0
+
+    @property
+    def all_contacts(self) -> tuple:
+        return tuple(self.contacts) + tuple(self.plants)
+
+
+@dataclass(frozen=True, eq=False)
+class Solved:
+    targets: Targets
+    solution: object  # retarget.ik.Solution
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """The final, checked clip: ``checked`` is a retarget.stability.Checked (or the
+    all-free record when there was nothing to solve); ``feet`` holds foot-skate figures."""
+
+    targets: Targets
+    checked: object
+    feet: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def motion(self) -> Motion:
+        return self.checked.motion
+
+
+@dataclass(frozen=True, eq=False)
+class FreeChecked:
+    """The check record of a clip the solver had nothing to do on: every frame free,
+    the motion is the input exactly. Same fields as retarget.stability.Checked."""
+
+    motion: Motion
+    status: np.ndarray
+    reason: np.ndarray
+    error_m: np.ndarray
+    iterations: np.ndarray
+    min_clearance_m: np.ndarray
+    limit_violations: int
+
+
+# ------------------------------------------------------------------- load
+def read_skeleton(path: str, cfg: PipelineConfig, override: bool = True) -> Skeleton:
+    """An ASF, with the pipeline's ``[input] metres_per_unit`` override when ``override``
+    (it applies to the clips' own skeletons, not to a [retarget] target)."""
+    sk = read_asf(path)
+    mpu = cfg.input.metres_per_unit if override else None
+    if mpu is not None:
+        sk = sk.with_changes(units_length=INCHES_TO_METRES / mpu)
+    return sk
+
+
+def load(task: ClipTask, cfg: PipelineConfig) -> Loaded:
+    """Read the clip (and move it onto the [retarget] skeleton when asked)."""
+    t0 = time.perf_counter()
+    sk = read_skeleton(task.asf, cfg)
+    motion = read_amc(task.amc, sk, fps=cfg.input.fps)
+    out_sk, out_motion, info, used = sk, motion, {}, task.asf
+    if cfg.retarget is not None:
+        transfer = importlib.import_module("retarget.transfer")
+        used = str(cfg.retarget.skeleton)
+        out_sk = read_skeleton(used, cfg, override=False)
+        moved = transfer.transfer(sk, motion, out_sk, names=cfg.retarget.map, scale=cfg.retarget.scale)
+        out_motion = moved.motion
+        info = transfer.transfer_report(sk, out_sk, moved, cfg.retarget.map)
+    return Loaded(task, out_sk, out_motion, sk, motion, used, info, time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------- targets
+_obstacle_cache: dict = {}
+
+
+def _obstacles(cfg: PipelineConfig) -> tuple:
+    # Meshes are loaded once per process and configuration, not once per clip.
+    key = (cfg.path, repr(cfg.obstacles), cfg.base_dir)
+    if key not in _obstacle_cache:
+        _obstacle_cache.clear()
+        _obstacle_cache[key] = build_obstacles(cfg)
+    return _obstacle_cache[key]
+
+
+def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
+    """Resolve [[contacts]] on this clip, detect foot plants, build obstacles."""
+    t0 = time.perf_counter()
+    contacts = ()
+    if cfg.contacts:
+        mod = importlib.import_module("retarget.contacts")
+        contacts = tuple(mod.contacts_from_config(cfg.contact_tables(), loaded.skeleton, loaded.motion,
+                                                  Path(cfg.base_dir)))
+    plants = ()
+    if cfg.feet is not None and getattr(cfg.feet, "enabled", False):
+        feet = importlib.import_module("retarget.feet")
+        plants = tuple(feet.foot_contacts(loaded.skeleton, loaded.motion, cfg.feet))
+    return Targets(loaded, contacts, plants, _obstacles(cfg), time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------- solve
+def _keep_exact(solved: Motion, original: Motion) -> Motion:
+    """``representable(solved)`` except where a value is the input's own (already exact)."""
+    snapped = representable(solved)
+    angles = np.where(solved.angles == original.angles, original.angles, snapped.angles)
+    return snapped.with_changes(angles=angles)
+
+
+def solve(tg: Targets, cfg: PipelineConfig) -> Solved:
+    """Per-frame IK over every contact and plant, with the job's obstacles.
+
+    The solved motion is snapped to values a ``:DEGREES`` AMC holds exactly *before* the
+    check, so the check's errors (and so the report) describe the file that is written.
+    """
+    t0 = time.perf_counter()
+    loaded = tg.loaded
+    if not (tg.all_contacts or tg.obstacles):
+        return Solved(tg, None, time.perf_counter() - t0)
+    ik = importlib.import_module("retarget.ik")
+    sol = ik.solve(loaded.skeleton, loaded.motion, list(tg.all_contacts), cfg.solver, obstacles=tg.obstacles)
+    sol = replace(sol, motion=_keep_exact(sol.motion, loaded.motion))
+    return Solved(tg, sol, time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------- check
+def check(solved: Solved, cfg: PipelineConfig) -> Result:
+    """Stability check and rollback; foot-skate figures before/after."""
+    t0 = time.perf_counter()
+    tg = solved.targets
+    loaded = tg.loaded
+    T = loaded.motion.n_frames
+    if solved.solution is None:
+        checked = FreeChecked(
+            motion=loaded.motion, status=np.full(T, "free", dtype="<U11"), reason=np.full(T, "", dtype="<U1"),
+            error_m=np.zeros(T), iterations=np.zeros(T, np.int64), min_clearance_m=np.full(T, np.inf),
+            limit_violations=0,
+        )
+    else:
+        stability = importlib.import_module("retarget.stability")
+        checked = stability.check(loaded.skeleton, loaded.motion, solved.solution, list(tg.all_contacts),
+                                  cfg.solver, cfg.stability, obstacles=tg.obstacles)
+        final = _keep_exact(checked.motion, loaded.motion)
+        if not (np.array_equal(final.angles, checked.motion.angles) and np.array_equal(final.root, checked.motion.root)):
+            checked = replace(checked, motion=final)
+    feet = {}
+    if tg.plants:
+        mod = importlib.import_module("retarget.feet")
+        feet = {"plants": len(tg.plants),
+                "skate_before": mod.foot_skate(loaded.skeleton, loaded.motion, list(tg.plants)),
+                "skate_after": mod.foot_skate(loaded.skeleton, checked.motion, list(tg.plants))}
+    return Result(tg, checked, feet, time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------- render
+def render(result: Result, cfg: PipelineConfig, clip_dir: Path) -> list[Path]:
+    """Offscreen previews into ``clip_dir/preview`` (nothing when [render] is off)."""
+    if not cfg.render.enabled:
+        return []
+    mod = optional_module("retarget.render")
+    preview = inside(clip_dir, Path(clip_dir) / "preview")
+    if preview.exists():
+        shutil.rmtree(preview)  # a rerun must not leave frames of an older configuration
+    tg = result.targets
+    ck = result.checked
+    paths = mod.render_preview(
+        tg.loaded.skeleton, ck.motion, preview, every=cfg.render.every, size=tuple(cfg.render.size),
+        video=cfg.render.video, obstacles=tg.obstacles, contacts=tg.contacts, status=ck.status,
+        feet=tg.plants, compare=tg.loaded.motion,
+    )
+    return [Path(p) for p in paths]
+
+
+# ------------------------------------------------------------------- write
+def _none_if_inf(x: float):
+    return float(x) if np.isfinite(x) else None
+
+
+def report(result: Result, seconds: float | None = None) -> dict:
+    """The report.json record (design section 7) of a checked clip."""
+    tg, ck = result.targets, result.checked
+    loaded = tg.loaded
+    status = np.asarray(ck.status).astype(str)
+    err = np.asarray(ck.error_m, dtype=np.float64)
+    clear = np.asarray(ck.min_clearance_m, dtype=np.float64)
+    active = status != "free"
+    summary = {
+        "frames": int(len(status)),
+        "stable": int(np.count_nonzero(status != "rolled_back")),
+        "rolled_back": int(np.count_nonzero(status == "rolled_back")),
+        "max_error_m": float(err[active].max()) if active.any() else 0.0,
+        "mean_error_m": float(err[active].mean()) if active.any() else 0.0,
+        "min_clearance_m": _none_if_inf(clear.min()) if clear.size else None,
+        "penetrating_frames": int(np.count_nonzero(clear < 0)),
+        "limit_violations": int(ck.limit_violations),
+        "contacts": [c.label for c in tg.contacts],
+        "seconds": seconds,
+    }
+    if result.feet:
+        summary["feet"] = result.feet
+    if loaded.retarget or loaded.skeleton_path != loaded.task.asf:
+        summary["retarget"] = {"source_skeleton": loaded.task.asf, **loaded.retarget}
+    frames = [
+        {"frame": i, "status": s, "error_m": e, "iterations": n, "min_clearance_m": c, "reason": r}
+        for i, (s, e, n, c, r) in enumerate(zip(
+            status.tolist(), err.tolist(), np.asarray(ck.iterations).astype(int).tolist(),
+            [None if not np.isfinite(v) else v for v in clear.tolist()], np.asarray(ck.reason).astype(str).tolist()))
+    ]
+    # "frames" is the per-frame list (design section 7 names it twice); the count is
+    # summary["frames"].
+    return {"clip": loaded.task.name, "fps": float(loaded.motion.fps), "skeleton": loaded.skeleton_path,
+            "summary": summary, "frames": frames}
+
+
+def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | None = None) -> list[str]:
+    """Write ``<clip>.amc``, ``report.json`` and ``pipeline.toml``; returns their names."""
+    clip_dir = Path(clip_dir)
+    task = result.targets.loaded.task
+    amc = inside(clip_dir, clip_dir / f"{task.name}.amc")
+    atomic_write_text(amc, format_amc(result.motion, result.targets.loaded.skeleton))
+    rep = report(result, seconds)
+    atomic_write_bytes(inside(clip_dir, clip_dir / "report.json"), report_bytes(rep))
+    resolved = resolved_dict(cfg, task.amc, task.asf, relative_to=clip_dir.resolve())
+    atomic_write_text(inside(clip_dir, clip_dir / "pipeline.toml"),
+                      "# the resolved configuration that produced this clip (retarget run)\n" + dumps_toml(resolved))
+    return [amc.name, "report.json", "pipeline.toml"]
