@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import inspect_fk, run
+from . import export, inspect_fk, run
 
 app = typer.Typer(
     name="retarget",
@@ -15,6 +15,7 @@ app = typer.Typer(
 )
 app.command("inspect")(inspect_fk.inspect)
 app.command("fk")(inspect_fk.fk)
+app.command("export")(export.export)
 
 # Commands added by later modules register here, one line each.
 app.command("run")(run.run)

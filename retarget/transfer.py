@@ -1,0 +1,490 @@
+"""Retargeting: move a motion onto another skeleton (rotation transfer + root scaling).
+
+The math (docs/retarget.md has the derivation):
+
+- A non-root bone's rotation relative to its parent, in the world-aligned rest frame,
+  is ``L = C M C^T`` (``W_b = W_parent @ L_b``). The target bone gets the same ``L``:
+  ``M_t = C_t^T L C_t``, decomposed into the target bone's own dofs (exact Euler
+  decomposition with all three dofs; the least-squares rotation over the available dofs
+  otherwise). A target bone whose source skips bones gets the product of their ``L``.
+- The root keeps its world rotation: ``M_t = C_t,root^T C_s,root M_s``.
+- The root position is scaled about the world origin on the floor by ``scale``, by
+  default the ratio of leg lengths (femur + tibia, in metres), so root height and
+  stride follow the target's legs.
+
+:func:`retarget_clip` adds the contact step: foot plants detected on the *source*
+motion, moved to the target's scaled world, solved with IK on the target skeleton.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .errors import ConfigError, choices_text
+from .kinematics import forward_kinematics
+from .rotations import axis_rotation, euler_matrix
+from .skeleton import ROTATION_DOFS, Motion, Skeleton
+
+RETARGET_KEYS = ("skeleton", "map", "scale")
+#: The bones whose lengths define the leg length (summed per leg, legs averaged).
+LEGS = (("lfemur", "ltibia"), ("rfemur", "rtibia"))
+#: Limbs reported in the length-ratio table (bones summed per limb, source names).
+LIMBS = {
+    "left leg": ("lfemur", "ltibia"),
+    "right leg": ("rfemur", "rtibia"),
+    "left arm": ("lhumerus", "lradius"),
+    "right arm": ("rhumerus", "rradius"),
+    "spine": ("lowerback", "upperback", "thorax"),
+}
+UP_AXIS = 1  # the ASF/AMC world is Y up (CMU); the floor is the plane y = ground
+_CYCLIC = {(0, 1), (1, 2), (2, 0)}
+_OTHER = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
+
+
+# ----------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class RetargetConfig:
+    """The ``[retarget]`` table: which skeleton to move onto and how names and sizes map.
+
+    skeleton : path of the target ASF
+    map : source bone name -> target bone name, for bones named differently; bones not
+        in the map pair by equal names
+    scale : root-position scale (root height and stride); None derives it from the
+        leg lengths (target femur + tibia over source femur + tibia, in metres)
+    """
+
+    skeleton: Path
+    map: Mapping[str, str] = field(default_factory=dict)
+    scale: float | None = None
+
+    def __post_init__(self):
+        if isinstance(self.skeleton, (str, Path)) and str(self.skeleton).strip():
+            object.__setattr__(self, "skeleton", Path(self.skeleton))
+        else:
+            raise ConfigError("retarget.skeleton", f"must be a path to an ASF file, got {self.skeleton!r}",
+                              value=self.skeleton)
+        if not isinstance(self.map, Mapping):
+            raise ConfigError("retarget.map", f"must be a table of source_bone = \"target_bone\", got {self.map!r}",
+                              value=self.map)
+        seen = {}
+        for k, v in self.map.items():
+            if not isinstance(k, str) or not isinstance(v, str) or not v:
+                raise ConfigError(f"retarget.map.{k}", f"must name a target bone (a string), got {v!r}", value=v)
+            if k == "root" or v == "root":
+                raise ConfigError(f"retarget.map.{k}", "the roots always correspond; do not map 'root'", value=v)
+            if v in seen:
+                raise ConfigError(f"retarget.map.{k}", f"target bone {v!r} is already the target of {seen[v]!r}",
+                                  value=v)
+            seen[v] = k
+        object.__setattr__(self, "map", dict(self.map))
+        s = self.scale
+        if s is not None:
+            if isinstance(s, bool) or not isinstance(s, (int, float)) or not np.isfinite(s) or s <= 0:
+                raise ConfigError("retarget.scale", f"must be a positive number, got {s!r}", value=s)
+            object.__setattr__(self, "scale", float(s))
+
+    @classmethod
+    def from_table(cls, table: Mapping, base_dir: Path | str = ".") -> "RetargetConfig":
+        """Build from a parsed ``[retarget]`` TOML table; relative paths resolve against ``base_dir``.
+
+        Unknown keys and a missing skeleton file raise ConfigError naming the key.
+        """
+        if not isinstance(table, Mapping):
+            raise ConfigError("retarget", f"must be a table, got {table!r}", value=table)
+        for k in table:
+            if k not in RETARGET_KEYS:
+                raise ConfigError(f"retarget.{k}", f"unknown key; keys: {', '.join(RETARGET_KEYS)}",
+                                  value=k, choices=RETARGET_KEYS)
+        if "skeleton" not in table:
+            raise ConfigError("retarget.skeleton", "missing: the target ASF to retarget onto")
+        cfg = cls(table["skeleton"], table.get("map", {}), table.get("scale"))
+        path = cfg.skeleton if cfg.skeleton.is_absolute() else Path(base_dir) / cfg.skeleton
+        if not path.is_file():
+            raise ConfigError("retarget.skeleton", f"no such file: {path}", value=str(cfg.skeleton))
+        return cls(path, cfg.map, cfg.scale)
+
+    def to_table(self) -> dict:
+        """The resolved table, for writing back beside the outputs."""
+        out = {"skeleton": str(self.skeleton)}
+        if self.map:
+            out["map"] = dict(self.map)
+        if self.scale is not None:
+            out["scale"] = self.scale
+        return out
+
+
+# ------------------------------------------------------------------- correspondence
+def bone_map(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None) -> np.ndarray:
+    """The source bone that drives each target bone.
+
+    names : source name -> target name for bones named differently; other bones pair
+        by equal names (a source bone mapped elsewhere does not also pair by name)
+    returns : (J_dst,) int, source bone index per target bone, -1 where none
+    raises : ConfigError (key ``retarget.map.<bone>``) for unknown bones and for maps
+        that break the hierarchy (a target bone's mapped ancestor must map to an
+        ancestor of its source)
+    """
+    names = dict(names or {})
+    for s, t in names.items():
+        if s not in src.index:
+            raise ConfigError(f"retarget.map.{s}", f"unknown source bone {s!r}; bones: {choices_text(src.names)}",
+                              value=s, choices=src.names)
+        if t not in dst.index:
+            raise ConfigError(f"retarget.map.{s}", f"unknown target bone {t!r}; bones: {choices_text(dst.names)}",
+                              value=t, choices=dst.names)
+    explicit = {t: s for s, t in names.items()}
+    out = np.full(dst.n_bones, -1, np.int64)
+    out[0] = 0
+    for t in range(1, dst.n_bones):
+        tn = dst.names[t]
+        if tn in explicit:
+            out[t] = src.index[explicit[tn]]
+        elif tn in src.index and tn not in names:
+            out[t] = src.index[tn]
+    for t in range(1, dst.n_bones):
+        if out[t] < 0:
+            continue
+        a = _mapped_ancestor(dst, out, t)
+        if a not in src.ancestors(int(out[t]))[1:]:
+            sname = src.names[out[t]]
+            raise ConfigError(
+                f"retarget.map.{sname}",
+                f"target bone {dst.names[t]!r} hangs below {dst.names[t if a < 0 else _target_of(out, a)]!r} "
+                f"but its source {sname!r} does not hang below {src.names[a]!r}: the map breaks the hierarchy",
+                value=dst.names[t])
+    return out
+
+
+def _mapped_ancestor(dst: Skeleton, src_of: np.ndarray, t: int) -> int:
+    """Source index of the nearest mapped strict ancestor of target bone ``t`` (the root maps)."""
+    p = int(dst.parents[t])
+    while src_of[p] < 0:
+        p = int(dst.parents[p])
+    return int(src_of[p])
+
+
+def _target_of(src_of: np.ndarray, s: int) -> int:
+    return int(np.flatnonzero(src_of == s)[0])
+
+
+# ------------------------------------------------------------------------ rotations
+def local_rotations(sk: Skeleton, angles: np.ndarray) -> np.ndarray:
+    """Each bone's rotation relative to its parent, in the world-aligned rest frame.
+
+    angles : (T, J, 3) float [rad], indexed by axis (values on axes without a dof are ignored)
+    returns : (T, J, 3, 3) float; bone b: ``L_b = C_b M_b C_b^T``; root: ``W_root = C_root M_root``
+    """
+    angles = np.asanyarray(angles, dtype=np.float64) * sk.dof_mask  # axes without a dof are 0
+    M = np.stack([euler_matrix(angles[:, j], sk.rot_order[j]) for j in range(sk.n_bones)], axis=1)
+    C = np.asarray(sk.C)
+    Ct = np.swapaxes(C, -1, -2).copy()
+    Ct[0] = np.eye(3)
+    return C @ M @ Ct
+
+
+def rotation_axes(sk: Skeleton, bone: int) -> tuple:
+    """The axes (0, 1, 2 = x, y, z) of a bone's rotational dofs, in the order they apply."""
+    return tuple(ROTATION_DOFS.index(d.lower()) for d in sk.dofs[bone] if d.lower() in ROTATION_DOFS)
+
+
+def rotation_angle(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Angle of ``A^T B`` [rad], accurate for small angles too. A, B : (..., 3, 3)."""
+    d = np.linalg.norm(A - B, axis=(-2, -1))
+    return 2.0 * np.arcsin(np.clip(d / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
+
+
+def _wrap_near(a: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``a + 2 pi k`` closest to ``ref``."""
+    return ref + np.remainder(a - ref + np.pi, 2 * np.pi) - np.pi
+
+
+def euler_angles(R: np.ndarray, axes: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Both exact decompositions of rotations into three axis angles, first axis applied first.
+
+    ``R = R_k(c) R_j(b) R_i(a)`` for ``axes = (i, j, k)``, a permutation of (0, 1, 2).
+    Robust at gimbal lock (``b = +-90 deg``): the last angle comes from one column, the
+    other two from the matrix with it removed, so the round trip is exact everywhere
+    (there the split between ``a`` and ``c`` is arbitrary, their combination is not).
+
+    R : (..., 3, 3) float
+    returns : two (..., 3) float [rad] arrays indexed by axis (x, y, z): the principal
+        solution (``|b| <= 90 deg``) and the other one ``(a + pi, pi - b, c + pi)``
+    """
+    R = np.asanyarray(R, dtype=np.float64)
+    i, j, k = axes
+    e = 1.0 if (i, j) in _CYCLIC else -1.0
+    c = np.arctan2(e * R[..., j, i], R[..., i, i])
+    N = np.swapaxes(axis_rotation(k, c), -1, -2) @ R
+    b = np.arctan2(-e * N[..., k, i], N[..., i, i])
+    a = np.arctan2(-e * N[..., j, k], N[..., j, j])
+    out = np.empty(R.shape[:-2] + (3,))
+    out[..., i], out[..., j], out[..., k] = a, b, c
+    alt = np.empty_like(out)
+    alt[..., i] = _wrap_near(a + np.pi, 0.0)
+    alt[..., j] = _wrap_near(np.pi - b, 0.0)
+    alt[..., k] = _wrap_near(c + np.pi, 0.0)
+    return out, alt
+
+
+def _fit_one(N: np.ndarray, axis: int) -> np.ndarray:
+    """Angle of the rotation about ``axis`` closest to N (max trace of R^T N). N : (..., 3, 3)."""
+    p, q = _OTHER[axis]
+    return np.arctan2(N[..., q, p] - N[..., p, q], N[..., p, p] + N[..., q, q])
+
+
+def dof_angles(R: np.ndarray, axes: Sequence[int], reference: np.ndarray | None = None,
+               tol: float = 1e-14, max_iterations: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """Angles of a bone's dofs that best reproduce a rotation.
+
+    R : (T, 3, 3) float, the wanted ``M`` in the bone's axis frame
+    axes : the dof axes in the order they apply (0..3 distinct of 0, 1, 2)
+    reference : (T, 3) float [rad] or None; among equivalent solutions (other Euler
+        branch, +-2 pi) the one closest to it is returned (e.g. the source angles);
+        None: the principal branch, unwrapped over frames
+    returns : angles (T, 3) float [rad] indexed by axis (0 on absent axes) and the
+        residual (T,) float [rad], the angle between the result and R (0 when R is
+        representable). Three dofs: exact Euler decomposition. Fewer: the rotation
+        of the dofs' form nearest to R (Frobenius norm, i.e. smallest residual angle),
+        closed form for one dof, a global search plus Newton steps for two.
+    """
+    R = np.asanyarray(R, dtype=np.float64)
+    T = R.shape[0]
+    axes = tuple(axes)
+    out = np.zeros((T, 3))
+    if len(axes) == 3:
+        cands = list(euler_angles(R, axes))
+    elif len(axes) == 1:
+        (a,) = axes
+        out[:, a] = _fit_one(R, a)
+        cands = [out]
+    elif len(axes) == 2:
+        cands = [_fit_two(R, axes, tol, max_iterations)]
+    elif len(axes) == 0:
+        cands = [out]
+    else:
+        raise ValueError(f"a bone has at most 3 rotational dofs, got axes {axes}")
+    if reference is not None:
+        ref = np.asanyarray(reference, dtype=np.float64)
+        wrapped = [np.where(np.isin(np.arange(3), axes), _wrap_near(c, ref), 0.0) for c in cands]
+        best = wrapped[0]
+        if len(wrapped) > 1:
+            d0 = np.sum((wrapped[0] - ref) ** 2, axis=-1)
+            d1 = np.sum((wrapped[1] - ref) ** 2, axis=-1)
+            best = np.where((d1 < d0)[:, None], wrapped[1], wrapped[0])
+        ang = best
+    else:
+        ang = np.unwrap(cands[0], axis=0) if T > 1 else cands[0]
+    order = "".join("XYZ"[a] for a in axes)
+    residual = rotation_angle(euler_matrix(ang, order), R)
+    return ang, residual
+
+
+def _skew(axis: int) -> np.ndarray:
+    K = np.zeros((3, 3))
+    p, q = _OTHER[axis]
+    K[q, p], K[p, q] = 1.0, -1.0
+    return K
+
+
+def _fit_two(R: np.ndarray, axes: tuple, tol: float, max_iterations: int, samples: int = 72) -> np.ndarray:
+    """Least-squares ``R ~ R_j(b) R_i(a)``: global search over ``a``, then Newton.
+
+    For a fixed ``a`` the best ``b`` is closed form, so ``a`` is sampled on a grid (and
+    the two Euler truncations are tried, which are exact for representable R); the best
+    start is refined by Newton steps on ``f(a, b) = tr(M^T R_j(b) R_i(a))``, each step
+    kept only when it raises f (a coordinate-ascent step otherwise).
+    """
+    i, j = axes
+    k = 3 - i - j
+    T = R.shape[0]
+    e1, _ = euler_angles(R, (i, j, k))
+    e2, _ = euler_angles(R, (k, i, j))
+    starts = [e1[:, i], e2[:, i]] + [np.full(T, v) for v in np.linspace(-np.pi, np.pi, samples, endpoint=False)]
+    A = np.stack(starts, axis=1)  # (T, S)
+    N = R[:, None] @ np.swapaxes(axis_rotation(i, A), -1, -2)  # (T, S, 3, 3)
+    B = _fit_one(N, j)
+    F = _trace_two(R[:, None], A, B, i, j)
+    best = np.argmax(F, axis=1)
+    a = A[np.arange(T), best]
+    b = B[np.arange(T), best]
+    f = F[np.arange(T), best]
+    Ki, Kj = _skew(i), _skew(j)
+    Mt = np.swapaxes(R, -1, -2)
+    for _ in range(max_iterations):
+        Ri, Rj = axis_rotation(i, a), axis_rotation(j, b)
+        tr = lambda X: np.trace(Mt @ X, axis1=-2, axis2=-1)  # noqa: E731
+        ga, gb = tr(Rj @ Ki @ Ri), tr(Kj @ Rj @ Ri)
+        haa, hbb, hab = tr(Rj @ Ki @ Ki @ Ri), tr(Kj @ Kj @ Rj @ Ri), tr(Kj @ Rj @ Ki @ Ri)
+        det = haa * hbb - hab * hab
+        ok = (haa < 0) & (det > 1e-300)
+        safe = np.where(ok, det, 1.0)
+        da = np.where(ok, -(hbb * ga - hab * gb) / safe, 0.0)
+        db = np.where(ok, -(haa * gb - hab * ga) / safe, 0.0)
+        a_n, b_n = a + da, b + db
+        f_n = _trace_two(R, a_n, b_n, i, j)
+        take = ok & (f_n >= f)
+        # Where Newton does not apply or does not help, one exact coordinate step.
+        a_c = _fit_one(np.swapaxes(Rj, -1, -2) @ R, i)
+        b_c = _fit_one(R @ np.swapaxes(axis_rotation(i, a_c), -1, -2), j)
+        f_c = _trace_two(R, a_c, b_c, i, j)
+        a_new = np.where(take, a_n, np.where(f_c >= f, a_c, a))
+        b_new = np.where(take, b_n, np.where(f_c >= f, b_c, b))
+        step = np.maximum(np.abs(a_new - a), np.abs(b_new - b))
+        a, b = a_new, b_new
+        f = np.maximum(f, np.where(take, f_n, f_c))
+        if step.max() <= tol:
+            break
+    out = np.zeros((T, 3))
+    out[:, i], out[:, j] = _wrap_near(a, 0.0), _wrap_near(b, 0.0)
+    return out
+
+
+def _trace_two(R, a, b, i, j):
+    """``tr(R^T R_j(b) R_i(a))`` (3 - it is half the squared Frobenius misfit)."""
+    X = axis_rotation(j, b) @ axis_rotation(i, a)
+    return np.einsum("...kl,...kl->...", R, X)
+
+
+# ------------------------------------------------------------------------ scaling
+def leg_length_m(sk: Skeleton, legs=LEGS) -> float:
+    """Mean leg length [m]: per leg the summed lengths of its bones (femur + tibia)."""
+    missing = [b for leg in legs for b in leg if b not in sk.index]
+    if missing:
+        raise ConfigError(
+            "retarget.scale",
+            f"cannot derive the scale: skeleton lacks {', '.join(missing)} (map them or set retarget.scale)",
+            value=None)
+    lengths = [sum(sk.length[sk.index[b]] for b in leg) for leg in legs]
+    return float(np.mean(lengths)) * sk.metres_per_unit
+
+
+def _target_names(names: Mapping[str, str], bones: Sequence[str]) -> tuple:
+    return tuple(names.get(b, b) for b in bones)
+
+
+def derive_scale(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None) -> float:
+    """Root-position scale from the skeletons: target leg length / source leg length."""
+    names = dict(names or {})
+    dst_legs = tuple(_target_names(names, leg) for leg in LEGS)
+    return leg_length_m(dst, dst_legs) / leg_length_m(src, LEGS)
+
+
+def limb_ratios(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None) -> dict:
+    """Target/source length ratio (metres) of the limbs both skeletons have, by limb name."""
+    names = dict(names or {})
+    out = {}
+    for limb, bones in LIMBS.items():
+        tb = _target_names(names, bones)
+        if all(b in src.index for b in bones) and all(b in dst.index for b in tb):
+            ls = sum(src.length[src.index[b]] for b in bones) * src.metres_per_unit
+            lt = sum(dst.length[dst.index[b]] for b in tb) * dst.metres_per_unit
+            out[limb] = float(lt / ls) if ls > 0 else float("nan")
+    return out
+
+
+# ------------------------------------------------------------------------ transfer
+@dataclass(frozen=True, eq=False)
+class Transfer:
+    """The result of :func:`transfer`.
+
+    motion : Motion for the target skeleton
+    source_of : (J_dst,) int, source bone index per target bone (-1: none, rest pose)
+    residual : (T, J_dst) float [rad], angle between the wanted and the achieved
+        local rotation (non-zero where a target bone lacks dofs the source uses)
+    scale : the root-position scale used
+    """
+
+    motion: Motion
+    source_of: np.ndarray
+    residual: np.ndarray
+    scale: float
+
+
+def transfer(src: Skeleton, motion: Motion, dst: Skeleton, names: Mapping[str, str] | None = None,
+             scale: float | None = None, ground_m: float = 0.0) -> Transfer:
+    """Move a motion of ``src`` onto ``dst``: same local rotations, scaled root path.
+
+    names : source -> target bone names for bones named differently (see :func:`bone_map`)
+    scale : root-position scale; None derives it from leg lengths (:func:`derive_scale`)
+    ground_m : [m] height of the floor (y) in the source world; the root path is
+        scaled about the point (0, ground, 0), so the floor stays where it is
+    returns : Transfer (the motion lists bones for AMC writing in the source's order)
+    """
+    src_of = bone_map(src, dst, names)
+    if scale is None:
+        scale = derive_scale(src, dst, names)
+    T = motion.n_frames
+    L_src = local_rotations(src, motion.angles)
+    angles = np.zeros((T, dst.n_bones, 3))
+    residual = np.zeros((T, dst.n_bones))
+    Cd = np.asarray(dst.C)
+    for t in range(dst.n_bones):
+        s = int(src_of[t])
+        axes = rotation_axes(dst, t)
+        if s < 0 or not axes:
+            if s >= 0 and t > 0:
+                residual[:, t] = rotation_angle(np.eye(3), _chain_rotation(src, L_src, src_of, dst, t))
+            continue
+        L = L_src[:, 0] if t == 0 else _chain_rotation(src, L_src, src_of, dst, t)
+        # Root: W = C M, so M = C^T W; bones: L = C M C^T, so M = C^T L C.
+        M = Cd[t].T @ L if t == 0 else Cd[t].T @ L @ Cd[t]
+        ref = motion.angles[:, s] if set(axes) == set(rotation_axes(src, s)) else None
+        angles[:, t], residual[:, t] = dof_angles(M, axes, ref)
+    root = _scaled_root(src, motion.root, dst, scale, ground_m)
+    order = [int(np.flatnonzero(src_of == s)[0]) for s in (motion.bone_order or range(src.n_bones))
+             if np.any(src_of == s)]
+    order = [t for t in order if dst.dofs[t]]
+    order += [t for t in range(dst.n_bones) if dst.dofs[t] and t not in order]
+    out = Motion(root=root, angles=angles, fps=motion.fps, first_frame=motion.first_frame,
+                 bone_order=tuple(order), header=(), angle_unit=motion.angle_unit)
+    return Transfer(out, src_of, residual, float(scale))
+
+
+def _chain_rotation(src, L_src, src_of, dst, t) -> np.ndarray:
+    """Product of source local rotations from the target parent's source down to t's source."""
+    s = int(src_of[t])
+    top = _mapped_ancestor(dst, src_of, t)
+    path = src.ancestors(s)
+    path = path[: path.index(top)][::-1]  # below `top`, down to s
+    L = L_src[:, path[0]]
+    for b in path[1:]:
+        L = L @ L_src[:, b]
+    return L
+
+
+def _scaled_root(src: Skeleton, root: np.ndarray, dst: Skeleton, scale: float, ground_m: float) -> np.ndarray:
+    """Target root translation [dst file units]: source world root position scaled about the floor."""
+    pos_m = (src.position + root) * src.metres_per_unit
+    pivot = np.zeros(3)
+    pivot[UP_AXIS] = ground_m
+    world_m = pivot + scale * (pos_m - pivot)
+    return world_m / dst.metres_per_unit - dst.position
+
+
+def transfer_report(src: Skeleton, dst: Skeleton, result: Transfer, names: Mapping[str, str] | None = None) -> dict:
+    """A JSON-ready summary of a transfer: scale, limb ratios, unmapped bones, residuals."""
+    src_of = result.source_of
+    used = set(int(s) for s in src_of if s >= 0)
+    lost = [src.names[s] for s in range(1, src.n_bones) if s not in used and src.dofs[s]]
+    res_deg = np.rad2deg(result.residual.max(axis=0)) if result.residual.size else np.zeros(dst.n_bones)
+    return {
+        "scale": result.scale,
+        "leg_length_source_m": _safe(lambda: leg_length_m(src)),
+        "leg_length_target_m": _safe(lambda: leg_length_m(dst, tuple(_target_names(dict(names or {}), leg)
+                                                                        for leg in LEGS))),
+        "limb_length_ratio": limb_ratios(src, dst, names),
+        "unmapped_target_bones": [dst.names[t] for t in range(1, dst.n_bones) if src_of[t] < 0],
+        "dropped_source_bones": lost,
+        "max_residual_deg": {dst.names[t]: float(res_deg[t]) for t in range(dst.n_bones) if res_deg[t] > 1e-9},
+    }
+
+
+def _safe(f):
+    try:
+        return f()
+    except ConfigError:
+        return None

@@ -1,0 +1,172 @@
+"""BVH export, read back by independent readers: ``bvh`` (PyPI, parse only; FK done here
+from its parsed offsets and channels in float64) and ``bvhio`` (PyPI, does its own FK,
+in float32)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from retarget.acclaim import read_amc, read_asf
+from retarget.bvh import bvh_channels, format_bvh, joint_order, write_bvh
+from retarget.cli.main import app
+from retarget.kinematics import motion_fk
+from retarget.rotations import axis_rotation
+from retarget.skeleton import Motion
+from tests.conftest import cmu_path
+
+bvh = pytest.importorskip("bvh")
+runner = CliRunner()
+
+
+def fk_from_bvh_reader(path):
+    """World joint and End Site positions from the ``bvh`` package's parse (our FK, its data).
+
+    BVH semantics: a joint's local rotation is the product of its rotation channels in
+    the order listed; position = parent position + parent world rotation @ OFFSET; the
+    ROOT's position channels give its position.
+    """
+    b = bvh.Bvh(open(path).read())
+    names = b.get_joints_names()
+    frames = np.array(b.frames, dtype=float)
+    assert frames.shape[0] == b.nframes
+    R, P, ends = {}, {}, {}
+    for n in names:
+        chans = b.joint_channels(n)
+        i0 = b.get_joint_channels_index(n)
+        offset = np.array(b.joint_offset(n))
+        local = np.broadcast_to(np.eye(3), (len(frames), 3, 3))
+        pos = None
+        for k, c in enumerate(chans):
+            v = frames[:, i0 + k]
+            if c.endswith("rotation"):
+                local = local @ axis_rotation("XYZ".index(c[0]), np.deg2rad(v))
+        if b.joint_parent_index(n) < 0:
+            assert chans[:3] == ["Xposition", "Yposition", "Zposition"]
+            pos = frames[:, i0:i0 + 3] + offset
+            R[n] = local
+        else:
+            parent = names[b.joint_parent_index(n)]
+            pos = P[parent] + np.einsum("tij,j->ti", R[parent], offset)
+            R[n] = R[parent] @ local
+        P[n] = pos
+        site = [c for c in b.get_joint(n).children if c.value[:2] == ["End", "Site"]]
+        if site:
+            o = np.array([float(v) for v in site[0]["OFFSET"]])
+            ends[n] = pos + np.einsum("tij,j->ti", R[n], o)
+    return b, names, P, ends
+
+
+@pytest.fixture(scope="module")
+def walk_part(walk):
+    return walk.take(np.arange(0, walk.n_frames, 5))
+
+
+def test_cmu_walk_reads_back_to_the_asf_fk(tmp_path, sk02, walk_part):
+    path = tmp_path / "walk.bvh"
+    write_bvh(sk02, walk_part, path)
+    b, names, P, ends = fk_from_bvh_reader(path)
+    assert names == [sk02.names[j] for j in joint_order(sk02)]
+    assert sorted(names) == sorted(sk02.names)
+    pose = motion_fk(sk02, walk_part)
+    err = max(np.abs(P[n] - pose.start[:, sk02.index[n]]).max() for n in names)
+    assert err < 1e-6, err  # file units; in practice ~1e-14
+    leaves = [sk02.names[j] for j in range(sk02.n_bones) if not sk02.children(j)]
+    assert sorted(ends) == sorted(leaves) == sorted(["head", "lfingers", "lthumb", "ltoes", "rfingers", "rthumb", "rtoes"])
+    err_end = max(np.abs(ends[n] - pose.end[:, sk02.index[n]]).max() for n in leaves)
+    assert err_end < 1e-6, err_end
+    assert b.nframes == walk_part.n_frames
+    assert b.frame_time == pytest.approx(1 / 120, rel=1e-15)
+
+
+def test_channel_layout_follows_dof_orders(sk02, walk_part):
+    layout, values = bvh_channels(sk02, walk_part)
+    chans = dict(layout)
+    assert chans[0] == ["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"]
+    assert chans[sk02.index["lfemur"]] == ["Zrotation", "Yrotation", "Xrotation"]  # rx ry rz
+    assert chans[sk02.index["lfoot"]] == ["Yrotation", "Zrotation", "Xrotation"]  # rx rz (+ y)
+    # no-dof bones: three channels that stay zero
+    i = sum(len(c) for j, c in layout[: [j for j, _ in layout].index(sk02.index["lhipjoint"])])
+    assert np.all(values[:, i:i + 3] == 0)
+    assert values.shape == (walk_part.n_frames, sum(len(c) for _, c in layout))
+
+
+def test_metres_scale_offsets_and_positions(tmp_path, sk02, walk_part):
+    path = tmp_path / "m.bvh"
+    write_bvh(sk02, walk_part, path, units="m")
+    _, names, P, _ = fk_from_bvh_reader(path)
+    pose = motion_fk(sk02, walk_part)
+    err = max(np.abs(P[n] - pose.start[:, sk02.index[n]] * sk02.metres_per_unit).max() for n in names)
+    assert err < 1e-6 * sk02.metres_per_unit
+
+
+def test_unusual_axes_and_orders_read_back(tmp_path, tiny, rng):
+    T = 40
+    angles = rng.uniform(-np.pi, np.pi, (T, tiny.n_bones, 3)) * tiny.dof_mask
+    angles[:5, :, 1] = np.pi / 2  # gimbal lock of the XYZ-type decomposition
+    m = Motion(rng.normal(size=(T, 3)), angles)
+    path = tmp_path / "tiny.bvh"
+    write_bvh(tiny, m, path)
+    _, names, P, ends = fk_from_bvh_reader(path)
+    pose = motion_fk(tiny, m)
+    for n in names:
+        np.testing.assert_allclose(P[n], pose.start[:, tiny.index[n]], atol=1e-9)
+    np.testing.assert_allclose(ends["hand"], pose.end[:, tiny.index["hand"]], atol=1e-9)
+
+
+def test_numbers_keep_float64_digits(sk02, walk_part):
+    text = format_bvh(sk02, walk_part.take([3]))
+    row = text.strip().splitlines()[-1].split()
+    _, values = bvh_channels(sk02, walk_part.take([3]))
+    np.testing.assert_array_equal(np.array(row, float), values[0])
+
+
+def test_bvhio_does_its_own_fk(tmp_path, sk02, walk_part):
+    bvhio = pytest.importorskip("bvhio")
+    path = tmp_path / "walk_m.bvh"
+    m = walk_part.take(np.arange(0, walk_part.n_frames, 4))
+    write_bvh(sk02, m, path, units="m")
+    root = bvhio.readAsHierarchy(str(path))
+    joints = {j.Name: j for j, _, _ in root.layout()}
+    assert sorted(joints) == sorted(sk02.names)
+    pose = motion_fk(sk02, m)
+    err = 0.0
+    for f in range(m.n_frames):
+        root.loadPose(f)
+        for n, j in joints.items():
+            err = max(err, np.abs(np.array(j.PositionWorld) - pose.start[f, sk02.index[n]] * sk02.metres_per_unit).max())
+    # bvhio computes in float32 (PyGLM): its round-off, not ours, sets this bound
+    assert err < 2e-6, err
+
+
+def test_export_command(tmp_path):
+    out = tmp_path / "clip.bvh"
+    r = runner.invoke(app, ["export", str(cmu_path("02_01.amc")), "--skeleton", str(cmu_path("02.asf")),
+                            "--to", str(out), "--units", "m"])
+    assert r.exit_code == 0, r.output
+    assert "343 frames" in r.output
+    text = out.read_text()
+    assert text.startswith("HIERARCHY\nROOT root\n") and "\nMOTION\nFrames: 343\nFrame Time: 0.008333333333333333\n" in text
+    assert text.count("End Site") == 7
+
+
+def test_export_errors_are_one_line(tmp_path):
+    r = runner.invoke(app, ["export", str(cmu_path("02_01.amc")), "--skeleton", str(cmu_path("02.asf")),
+                            "--to", str(tmp_path / "x.txt")])
+    assert r.exit_code == 2 and "should end in .bvh" in r.output
+    r = runner.invoke(app, ["export", str(tmp_path / "none.amc"), "--skeleton", str(cmu_path("02.asf")),
+                            "--to", str(tmp_path / "x.bvh")])
+    assert r.exit_code == 1 and "no such file" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "x.bvh").exists()
+
+
+def test_translation_dofs_are_refused(sk02, walk_part):
+    j = sk02.index["lhumerus"]
+    dofs = list(sk02.dofs)
+    dofs[j] = ("rx", "ry", "rz", "tx")
+    lim = list(sk02.dof_limits)
+    lim[j] = lim[j] + ((-1.0, 1.0),)
+    sk = sk02.with_changes(dofs=tuple(dofs), dof_limits=tuple(lim))
+    with pytest.raises(ValueError, match="bone 'lhumerus' has tx"):
+        format_bvh(sk, walk_part)

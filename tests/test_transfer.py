@@ -1,0 +1,253 @@
+"""Retargeting: rotation transfer through axis frames, root scaling, name maps, config."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from retarget.acclaim import format_amc, parse_amc, read_asf
+from retarget.errors import ConfigError
+from retarget.kinematics import motion_fk
+from retarget.rotations import euler_matrix
+from retarget.transfer import (
+    RetargetConfig, bone_map, derive_scale, dof_angles, euler_angles, leg_length_m, local_rotations,
+    rotation_angle, transfer, transfer_report,
+)
+from tests.conftest import cmu_path
+
+ORDERS = list(itertools.permutations(range(3)))
+
+
+def _order(axes):
+    return "".join("XYZ"[a] for a in axes)
+
+
+@pytest.fixture(scope="module")
+def walk_part(walk):
+    return walk.take(np.arange(0, walk.n_frames, 3))
+
+
+def longer_legs(sk, factor=1.2):
+    """02.asf with femur and tibia lengths scaled (the issue's synthetic target)."""
+    length = np.array(sk.length)
+    for b in ("lfemur", "ltibia", "rfemur", "rtibia"):
+        length[sk.index[b]] *= factor
+    return sk.with_changes(length=length)
+
+
+# ------------------------------------------------------------------- decomposition
+@pytest.mark.parametrize("axes", ORDERS, ids=_order)
+def test_euler_round_trip_including_gimbal_lock(axes, rng):
+    n = 2000
+    A = rng.uniform(-np.pi, np.pi, (n, 3))
+    A[:, axes[1]] = rng.uniform(-np.pi / 2, np.pi / 2, n)
+    A[:50, axes[1]] = np.pi / 2  # exactly at gimbal lock
+    A[50:100, axes[1]] = -np.pi / 2
+    A[100:150, axes[1]] = np.pi / 2 - rng.uniform(0, 1e-7, 50)  # next to it
+    R = euler_matrix(A, _order(axes))
+    principal, other = euler_angles(R, axes)
+    np.testing.assert_allclose(euler_matrix(principal, _order(axes)), R, atol=2e-15)
+    np.testing.assert_allclose(euler_matrix(other, _order(axes)), R, atol=1e-14)
+    assert np.all(np.abs(principal[:, axes[1]]) <= np.pi / 2 + 1e-15)
+    # away from the lock the angles themselves come back
+    d = np.angle(np.exp(1j * (principal - A)))[150:]
+    assert np.abs(d).max() < 1e-12
+    # with a reference the matching branch is chosen, even past +-90 deg in the middle angle
+    B = A.copy()
+    B[150:, axes[1]] = np.pi - B[150:, axes[1]]
+    got, res = dof_angles(euler_matrix(B, _order(axes)), axes, reference=B)
+    np.testing.assert_allclose(got[150:], B[150:], atol=1e-12)
+    assert res.max() < 1e-14
+
+
+def test_cmu_wrist_axis_at_y90_round_trips(sk02, walk):
+    """lwrist's axis is (~0, 90, 90) XYZ: the matrix C is at gimbal lock for XYZ."""
+    C = sk02.C[sk02.index["lwrist"]]
+    p, _ = euler_angles(C[None], (0, 1, 2))
+    np.testing.assert_allclose(euler_matrix(p, "XYZ")[0], C, atol=1e-15)
+    L = local_rotations(sk02, walk.angles)[:, sk02.index["lwrist"]]
+    got, res = dof_angles(L, (0, 1, 2))
+    assert res.max() < 1e-14
+
+
+@pytest.mark.parametrize("axes", [(0,), (1,), (2,), (0, 1), (1, 0), (2, 0), (1, 2)], ids=_order)
+def test_fewer_dofs_give_the_least_squares_rotation(axes, rng):
+    R = euler_matrix(rng.uniform(-np.pi, np.pi, (12, 3)), "ZXY")
+    got, res = dof_angles(R, axes)
+    np.testing.assert_allclose(rotation_angle(euler_matrix(got, _order(axes)), R), res, atol=1e-14)
+    for t in range(len(R)):
+        def cost(x):
+            a = np.zeros(3)
+            a[list(axes)] = x
+            return np.linalg.norm(euler_matrix(a, _order(axes)) - R[t]) ** 2
+        best = min((minimize(cost, x0, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14})
+                    for x0 in itertools.product(np.linspace(-3, 3, 5), repeat=len(axes))), key=lambda r: r.fun)
+        assert cost(got[t, list(axes)]) <= best.fun + 1e-12
+    # representable rotations come back exactly
+    A = np.zeros((40, 3))
+    A[:, list(axes)] = rng.uniform(-3, 3, (40, len(axes)))
+    got, res = dof_angles(euler_matrix(A, _order(axes)), axes, reference=A)
+    np.testing.assert_allclose(got, A, atol=1e-12)
+    assert res.max() < 1e-14
+
+
+# ------------------------------------------------------------------- transfer
+@pytest.mark.parametrize("target", ["01.asf", "03.asf"])
+def test_cmu_skeletons_share_axes_so_transfer_is_exact(target, sk02, walk_part):
+    dst = read_asf(cmu_path(target))
+    out = transfer(sk02, walk_part, dst)
+    # same world rotation of every bone (FK of the transferred local rotations)
+    ps, pd = motion_fk(sk02, walk_part), motion_fk(dst, out.motion)
+    np.testing.assert_allclose(pd.rotation, ps.rotation, atol=1e-12)
+    np.testing.assert_allclose(out.motion.angles, walk_part.angles, atol=1e-12)
+    assert out.residual.max() < 1e-12
+    # root path scaled by the leg ratio about the floor
+    s = leg_length_m(dst) / leg_length_m(sk02)
+    assert out.scale == pytest.approx(s, rel=1e-15)
+    np.testing.assert_allclose(pd.start[:, 0] * dst.metres_per_unit, s * ps.start[:, 0] * sk02.metres_per_unit,
+                               atol=1e-12)
+    rep = transfer_report(sk02, dst, out)
+    assert rep["scale"] == out.scale and rep["unmapped_target_bones"] == [] and rep["max_residual_deg"] == {}
+    assert 0.9 < rep["limb_length_ratio"]["left leg"] < 1.1
+
+
+def test_different_axis_frames_keep_world_rotations(sk02, walk_part, rng):
+    """Every bone gets random axis angles (wrist-like Y=90 ones too) and three dofs."""
+    J = sk02.n_bones
+    axis_values = rng.uniform(-180, 180, (J, 3))
+    axis_values[sk02.index["lhand"]] = [0, 90, 90]
+    orders = tuple(_order(ORDERS[j % 6]) for j in range(J))
+    dofs = (sk02.dofs[0],) + tuple(("rz", "rx", "ry") if sk02.dofs[j] else () for j in range(1, J))
+    limits = ((),) + tuple(((-180, 180),) * 3 if sk02.dofs[j] else () for j in range(1, J))
+    dst = sk02.with_changes(axis_values=axis_values, axis_order=orders, dofs=dofs, dof_limits=limits)
+    out = transfer(sk02, walk_part, dst)
+    np.testing.assert_allclose(motion_fk(dst, out.motion).rotation, motion_fk(sk02, walk_part).rotation, atol=1e-12)
+    np.testing.assert_allclose(motion_fk(dst, out.motion).end, motion_fk(sk02, walk_part).end, atol=1e-10)
+    assert out.residual.max() < 1e-12
+
+
+def test_missing_dofs_project_and_report(sk02, walk_part):
+    j = sk02.index["lhumerus"]
+    dofs = list(sk02.dofs)
+    dofs[j] = ("rx", "rz")
+    lim = list(sk02.dof_limits)
+    lim[j] = lim[j][:1] + lim[j][2:]
+    dst = sk02.with_changes(dofs=tuple(dofs), dof_limits=tuple(lim))
+    out = transfer(sk02, walk_part, dst)
+    Ls, Ld = local_rotations(sk02, walk_part.angles), local_rotations(dst, out.motion.angles)
+    np.testing.assert_allclose(rotation_angle(Ld[:, j], Ls[:, j]), out.residual[:, j], atol=1e-12)
+    assert out.residual[:, j].max() > np.deg2rad(1)  # the walk does twist the humerus
+    others = np.delete(np.arange(sk02.n_bones), j)
+    np.testing.assert_allclose(Ld[:, others], Ls[:, others], atol=1e-12)  # local rotations elsewhere exact
+    assert np.all(out.motion.angles[:, j, 1] == 0)
+    # no small change of the two remaining angles brings it closer
+    for d in itertools.product((-1e-4, 0, 1e-4), repeat=2):
+        a = out.motion.angles.copy()
+        a[:, j, 0] += d[0]
+        a[:, j, 2] += d[1]
+        assert np.all(rotation_angle(local_rotations(dst, a)[:, j], Ls[:, j]) >= out.residual[:, j] - 1e-12)
+    assert "lhumerus" in transfer_report(sk02, dst, out)["max_residual_deg"]
+
+
+def test_longer_legs_scale_root_height_and_stride(sk02, walk_part):
+    dst = longer_legs(sk02)
+    assert derive_scale(sk02, dst) == pytest.approx(1.2, rel=1e-14)
+    out = transfer(sk02, walk_part, dst)
+    ps, pd = motion_fk(sk02, walk_part), motion_fk(dst, out.motion)
+    np.testing.assert_allclose(pd.start[:, 0], 1.2 * ps.start[:, 0], rtol=1e-14)
+    stride_s = np.linalg.norm(ps.start[-1, 0, [0, 2]] - ps.start[0, 0, [0, 2]])
+    stride_d = np.linalg.norm(pd.start[-1, 0, [0, 2]] - pd.start[0, 0, [0, 2]])
+    assert stride_d == pytest.approx(1.2 * stride_s, rel=1e-12)
+    # an explicit scale wins; the floor height is the pivot
+    out = transfer(sk02, walk_part, dst, scale=1.1, ground_m=0.05)
+    h = motion_fk(dst, out.motion).start[:, 0, 1] * dst.metres_per_unit
+    np.testing.assert_allclose(h - 0.05, 1.1 * (ps.start[:, 0, 1] * sk02.metres_per_unit - 0.05), atol=1e-12)
+
+
+def test_other_file_units_keep_metres(sk02, walk_part):
+    k = 0.45 / 1.0  # a skeleton written with ':units length 1' (inches): lengths in inches
+    dst = sk02.with_changes(units_length=1.0, length=np.array(sk02.length) / k)
+    out = transfer(sk02, walk_part, dst)
+    assert out.scale == pytest.approx(1.0, rel=1e-14)
+    np.testing.assert_allclose(motion_fk(dst, out.motion).end * dst.metres_per_unit,
+                               motion_fk(sk02, walk_part).end * sk02.metres_per_unit, atol=1e-12)
+
+
+def _renamed(sk, renames):
+    names = tuple(renames.get(n, n) for n in sk.names)
+    hierarchy = tuple((renames.get(p, p), tuple(renames.get(k, k) for k in kids)) for p, kids in sk.hierarchy)
+    return sk.with_changes(names=names, hierarchy=hierarchy)
+
+
+def test_name_map_pairs_renamed_bones(sk02, walk_part):
+    ren = {"lfemur": "LeftUpLeg", "ltibia": "LeftLeg", "lhumerus": "LeftArm"}
+    dst = _renamed(sk02, ren)
+    out = transfer(sk02, walk_part, dst, names=ren)
+    np.testing.assert_allclose(out.motion.angles, walk_part.angles, atol=1e-12)
+    assert out.scale == pytest.approx(1.0, rel=1e-15)  # leg bones found through the map
+    # without the map those bones stay at rest, and the legs cannot be measured
+    with pytest.raises(ConfigError) as e:
+        transfer(sk02, walk_part, dst)
+    assert e.value.key == "retarget.scale" and "lfemur" in str(e.value)
+    out = transfer(sk02, walk_part, dst, scale=1.0)
+    assert np.all(out.motion.angles[:, dst.index["LeftUpLeg"]] == 0)
+    assert "LeftUpLeg" in transfer_report(sk02, dst, out)["unmapped_target_bones"]
+
+
+def test_unmapped_bone_between_is_absorbed_by_its_child(sk02, walk_part):
+    dst = _renamed(sk02, {"lowerneck": "extra"})  # no source bone named 'extra'
+    out = transfer(sk02, walk_part, dst)
+    assert np.all(out.motion.angles[:, dst.index["extra"]] == 0)
+    rs, rd = motion_fk(sk02, walk_part).rotation, motion_fk(dst, out.motion).rotation
+    for b in ("upperneck", "head", "thorax", "lhand"):
+        np.testing.assert_allclose(rd[:, dst.index[b]], rs[:, sk02.index[b]], atol=1e-12)
+
+
+def test_bad_maps_name_the_key(sk02):
+    with pytest.raises(ConfigError) as e:
+        bone_map(sk02, sk02, {"lfemr": "lfemur"})
+    assert e.value.key == "retarget.map.lfemr" and "unknown source bone 'lfemr'" in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        bone_map(sk02, sk02, {"lfemur": "lfemurx"})
+    assert e.value.key == "retarget.map.lfemur" and "lfemur" in e.value.choices
+    with pytest.raises(ConfigError) as e:  # crossing the legs over to the arms breaks the tree
+        bone_map(sk02, sk02, {"ltibia": "lradius", "lradius": "ltibia"})
+    assert "breaks the hierarchy" in str(e.value)
+
+
+def test_written_amc_reads_back(sk02, walk_part):
+    dst = longer_legs(sk02)
+    out = transfer(sk02, walk_part, dst).motion
+    back = parse_amc(format_amc(out, dst), dst)
+    np.testing.assert_allclose(back.angles, out.angles, atol=1e-15)
+    np.testing.assert_array_equal(back.root, out.root)
+    assert [dst.names[b] for b in back.bone_order] == [sk02.names[b] for b in walk_part.bone_order]
+
+
+# ------------------------------------------------------------------- config
+def test_config_validation(tmp_path):
+    asf = tmp_path / "t.asf"
+    asf.write_text(cmu_path("01.asf").read_text())
+    cfg = RetargetConfig.from_table({"skeleton": "t.asf", "map": {"lfemur": "lfemur"}, "scale": 1.1}, tmp_path)
+    assert cfg.skeleton == asf and cfg.scale == 1.1 and cfg.map == {"lfemur": "lfemur"}
+    assert cfg.to_table() == {"skeleton": str(asf), "map": {"lfemur": "lfemur"}, "scale": 1.1}
+    cases = [
+        ({"skeleton": "t.asf", "scale": 0}, "retarget.scale", "positive"),
+        ({"skeleton": "t.asf", "scale": "big"}, "retarget.scale", "positive"),
+        ({"skeleton": "t.asf", "scale": True}, "retarget.scale", "positive"),
+        ({"skeleton": "t.asf", "map": ["a"]}, "retarget.map", "table"),
+        ({"skeleton": "t.asf", "map": {"a": 3}}, "retarget.map.a", "target bone"),
+        ({"skeleton": "t.asf", "map": {"a": "x", "b": "x"}}, "retarget.map.b", "already"),
+        ({"skeleton": "t.asf", "map": {"root": "x"}}, "retarget.map.root", "roots"),
+        ({"skeleton": "none.asf"}, "retarget.skeleton", "no such file"),
+        ({"skeleton": 5}, "retarget.skeleton", "path"),
+        ({}, "retarget.skeleton", "missing"),
+        ({"skeleton": "t.asf", "scael": 1}, "retarget.scael", "unknown key"),
+    ]
+    for table, key, text in cases:
+        with pytest.raises(ConfigError) as e:
+            RetargetConfig.from_table(table, tmp_path)
+        assert e.value.key == key and text in str(e.value), (table, str(e.value))
