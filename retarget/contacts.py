@@ -1,0 +1,302 @@
+"""``[[contacts]]`` tables -> validated specs -> ContactTargets resolved against a clip.
+
+Two steps, so a pipeline can reject a bad file before any clip runs:
+
+- :func:`validate_contacts` (no motion needed): keys, types, bones and chain starts
+  (when a skeleton is given), target files read and checked line by line.
+- :func:`contacts_from_config` / :func:`resolve_contacts`: windows checked against the
+  clip's length, pins read from the clip, blend ramps added.
+
+Window-edge blending: a contact holds with weight 1 on its active frames. With
+``blend_frames = B > 0`` (default 5) it also covers up to B frames before each run of
+active frames and B after, where the weight eases 0 -> 1 (and back) with a smoothstep
+``3x^2 - 2x^3``, ``x = k / (B + 1)`` for the k-th frame counted from the free side; the
+target there is the run's first (or last) target. The IK blends from the input
+position toward the target by that weight, so nothing pops where a window begins or
+ends. ``blend_frames = 0`` switches hard. Ramps are clipped to the clip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, SkeletonError, choices_text
+from .ik import ContactTargets
+
+CONTACT_KEYS = ("effector", "start", "frames", "target", "target_file", "pin", "blend_frames", "name")
+TARGET_KINDS = ("target", "target_file", "pin")
+DEFAULT_BLEND_FRAMES = 5
+
+
+@dataclass(frozen=True, eq=False)
+class ContactSpec:
+    """One validated ``[[contacts]]`` entry, not yet tied to a clip.
+
+    index : position in the ``[[contacts]]`` list (for error keys)
+    window : (first, last) inclusive 0-based frames, or None for every frame
+    kind : "target" | "target_file" | "pin"
+    target : (3,) float [m] for kind "target"
+    file_frames, file_targets, file_lines : (K,) int, (K, 3) float [m], (K,) int 1-based
+        line numbers, for kind "target_file"
+    """
+
+    index: int
+    effector: str
+    start: str
+    window: tuple | None
+    kind: str
+    blend_frames: int = DEFAULT_BLEND_FRAMES
+    name: str = ""
+    target: np.ndarray | None = None
+    path: str = ""
+    file_frames: np.ndarray | None = None
+    file_targets: np.ndarray | None = None
+    file_lines: np.ndarray | None = None
+
+    @property
+    def key(self) -> str:
+        return f"contacts[{self.index}]"
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def read_target_file(path: Path, key: str):
+    """A per-frame target CSV -> frames (K,) int sorted, targets (K, 3) [m], lines (K,) 1-based.
+
+    Rows are ``frame,x,y,z`` (frame 0-based, metres); one header line, blank lines and
+    ``#`` comments are allowed. Any bad row raises ConfigError(key, "FILE:LINE: ...").
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as err:
+        raise ConfigError(key, f"cannot read {path}: {err.strerror or err}", value=str(path)) from err
+    frames, rows, lines = [], [], []
+    seen: dict[int, int] = {}
+    header_allowed = True
+    for ln, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        where = f"{path.name}:{ln}"
+        numeric = True
+        try:
+            vals = [float(f) for f in fields]
+        except ValueError:
+            numeric = False
+        if not numeric and header_allowed:
+            header_allowed = False
+            continue
+        header_allowed = False
+        if len(fields) != 4:
+            raise ConfigError(key, f"{where}: expected 4 values frame,x,y,z, got {len(fields)}: {line!r}", value=line)
+        if not numeric:
+            bad = next(f for f in fields if not _parses(f))
+            raise ConfigError(key, f"{where}: {bad!r} is not a number", value=line)
+        try:
+            frame = int(fields[0])
+        except ValueError:
+            raise ConfigError(key, f"{where}: frame {fields[0]!r} must be a whole number", value=line) from None
+        if frame < 0:
+            raise ConfigError(key, f"{where}: frame {frame} must be >= 0 (frames are 0-based)", value=line)
+        xyz = vals[1:]
+        if not np.all(np.isfinite(xyz)):
+            raise ConfigError(key, f"{where}: target {fields[1:]} must be finite numbers [m]", value=line)
+        if frame in seen:
+            raise ConfigError(key, f"{where}: frame {frame} already given on line {seen[frame]}", value=line)
+        seen[frame] = ln
+        frames.append(frame)
+        rows.append(xyz)
+        lines.append(ln)
+    if not frames:
+        raise ConfigError(key, f"{path.name}: no rows frame,x,y,z", value=str(path))
+    order = np.argsort(frames, kind="stable")
+    return (np.asarray(frames, np.int64)[order], np.asarray(rows, np.float64)[order],
+            np.asarray(lines, np.int64)[order])
+
+
+def _parses(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _validate_one(table, i: int, sk, base_dir: Path) -> ContactSpec:
+    key = f"contacts[{i}]"
+    if not isinstance(table, dict):
+        raise ConfigError(key, f"must be a table, got {table!r}", value=table)
+    for k in table:
+        if k not in CONTACT_KEYS:
+            raise ConfigError(f"{key}.{k}", f"unknown key {k!r}; valid keys: {', '.join(CONTACT_KEYS)}",
+                              value=k, choices=CONTACT_KEYS)
+    for k in ("effector", "start"):
+        if k not in table:
+            raise ConfigError(f"{key}.{k}", f"missing; a contact needs {k}")
+        if not isinstance(table[k], str) or not table[k]:
+            raise ConfigError(f"{key}.{k}", f"must be a bone name (a string), got {table[k]!r}", value=table[k])
+    effector, start = table["effector"], table["start"]
+    if sk is not None:
+        if effector not in sk.names:
+            raise ConfigError(f"{key}.effector", f"unknown bone {effector!r}; bones: {choices_text(sk.names)}",
+                              value=effector, choices=sk.names)
+        try:
+            sk.chain(start, effector)
+        except SkeletonError as err:
+            if start not in sk.names:
+                valid = [sk.names[j] for j in sk.ancestors(sk.bone(effector))]
+                raise ConfigError(f"{key}.start", f"unknown bone {start!r}; valid starts for {effector!r}: "
+                                  f"{', '.join(valid)}", value=start, choices=valid) from None
+            raise ConfigError(f"{key}.start", str(err), value=start, choices=err.choices) from None
+    window = None
+    if "frames" in table:
+        fr = table["frames"]
+        if not isinstance(fr, (list, tuple)) or len(fr) != 2 or not all(_is_int(v) for v in fr):
+            raise ConfigError(f"{key}.frames", f"must be [first, last], two whole frame numbers, got {fr!r}", value=fr)
+        a, b = int(fr[0]), int(fr[1])
+        if a < 0 or b < a:
+            raise ConfigError(f"{key}.frames", f"needs 0 <= first <= last (inclusive, 0-based), got {fr!r}", value=fr)
+        window = (a, b)
+    blend = table.get("blend_frames", DEFAULT_BLEND_FRAMES)
+    if not _is_int(blend) or blend < 0:
+        raise ConfigError(f"{key}.blend_frames", f"must be a whole number >= 0, got {blend!r}", value=blend)
+    name = table.get("name", effector)
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"{key}.name", f"must be a non-empty string, got {name!r}", value=name)
+    pin = table.get("pin", False)
+    if not isinstance(pin, bool):
+        raise ConfigError(f"{key}.pin", f"must be true or false, got {pin!r}", value=pin)
+    given = [k for k in TARGET_KINDS if (k != "pin" and k in table) or (k == "pin" and pin)]
+    if len(given) != 1:
+        got = ", ".join(given) if given else "none"
+        raise ConfigError(key, f"needs exactly one of target, target_file, pin = true; got {got}",
+                          choices=TARGET_KINDS)
+    kind = given[0]
+    common = dict(index=i, effector=effector, start=start, window=window, kind=kind, blend_frames=int(blend),
+                  name=name)
+    if kind == "target":
+        t = table["target"]
+        if not isinstance(t, (list, tuple)) or len(t) != 3 or not all(_is_number(v) for v in t):
+            raise ConfigError(f"{key}.target", f"must be [x, y, z] in metres, got {t!r}", value=t)
+        t = np.array(t, dtype=np.float64)
+        if not np.all(np.isfinite(t)):
+            raise ConfigError(f"{key}.target", f"must be finite numbers [m], got {table['target']!r}", value=t)
+        return ContactSpec(target=t, **common)
+    if kind == "target_file":
+        f = table["target_file"]
+        if not isinstance(f, str) or not f:
+            raise ConfigError(f"{key}.target_file", f"must be a file path, got {f!r}", value=f)
+        path = Path(f)
+        if not path.is_absolute():
+            path = Path(base_dir) / path
+        if not path.is_file():
+            raise ConfigError(f"{key}.target_file", f"no such file: {path}", value=f)
+        frames, targets, lines = read_target_file(path, f"{key}.target_file")
+        return ContactSpec(path=str(path), file_frames=frames, file_targets=targets, file_lines=lines, **common)
+    return ContactSpec(**common)
+
+
+def validate_contacts(tables, sk=None, base_dir: Path = Path(".")) -> list[ContactSpec]:
+    """Check every ``[[contacts]]`` entry without a clip; returns the parsed specs.
+
+    tables : the TOML ``contacts`` array (list of dicts), or None
+    sk : a Skeleton to check bone names and chain starts against, or None to skip that
+    base_dir : folder that relative ``target_file`` paths are relative to
+    Raises ConfigError whose key names the entry and field, e.g. ``contacts[0].target_file``.
+    """
+    if tables is None:
+        return []
+    if not isinstance(tables, (list, tuple)):
+        raise ConfigError("contacts", "must be an array of tables ([[contacts]])", value=tables)
+    return [_validate_one(t, i, sk, Path(base_dir)) for i, t in enumerate(tables)]
+
+
+def smoothstep_ramp(blend: int) -> np.ndarray:
+    """(B,) weights easing 0 -> 1 on the B frames before a held frame: ``3x^2 - 2x^3``, ``x = k / (B + 1)``."""
+    x = np.arange(1, blend + 1) / (blend + 1)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def blend_ramps(frames: np.ndarray, n_frames: int, blend: int):
+    """Add eased ramps around each run of consecutive active frames.
+
+    frames : (K,) int sorted unique active frames (weight 1)
+    n_frames : clip length (ramps are clipped to 0..n_frames-1)
+    blend : ramp length B [frames]
+    returns : out_frames (M,) int sorted, weight (M,) in (0, 1], source (M,) int index
+        into ``frames`` whose target each output frame uses
+    """
+    frames = np.asarray(frames, dtype=np.int64)
+    if blend <= 0 or not len(frames):
+        return frames, np.ones(len(frames)), np.arange(len(frames))
+    breaks = np.flatnonzero(np.diff(frames) > 1)
+    first = np.concatenate([[0], breaks + 1])  # index of each run's first frame
+    last = np.concatenate([breaks, [len(frames) - 1]])
+    k = np.arange(1, blend + 1)  # distance from the run, 1..B
+    w = smoothstep_ramp(blend)[::-1]  # weight at distance k
+    cand_f = [frames, (frames[first][:, None] - k).ravel(), (frames[last][:, None] + k).ravel()]
+    cand_w = [np.ones(len(frames)), np.tile(w, len(first)), np.tile(w, len(last))]
+    cand_s = [np.arange(len(frames)), np.repeat(first, blend), np.repeat(last, blend)]
+    f, wt, src = (np.concatenate(c) for c in (cand_f, cand_w, cand_s))
+    keep = (f >= 0) & (f < n_frames)
+    f, wt, src = f[keep], wt[keep], src[keep]
+    order = np.lexsort((-wt, f))  # by frame, the heaviest first
+    f, wt, src = f[order], wt[order], src[order]
+    head = np.concatenate([[True], np.diff(f) > 0])
+    return f[head], wt[head], src[head]
+
+
+def resolve_contacts(specs, sk, motion, clip: str = "") -> list[ContactTargets]:
+    """Validated specs -> ContactTargets on one clip (windows checked against its length)."""
+    from .kinematics import forward_kinematics
+
+    T = motion.n_frames
+    where = f"clip {clip} " if clip else "the clip "
+    out = []
+    for s in specs:
+        if s.window is not None and s.window[1] >= T:
+            raise ConfigError(f"{s.key}.frames", f"window [{s.window[0]}, {s.window[1]}] is outside {where}"
+                              f"({T} frames: 0..{T - 1})", value=list(s.window))
+        lo, hi = s.window if s.window is not None else (0, T - 1)
+        if s.kind == "target_file":
+            inside = (s.file_frames >= lo) & (s.file_frames <= hi)
+            beyond = s.file_frames[inside] >= T
+            if np.any(beyond):
+                ln = int(s.file_lines[inside][beyond][0])
+                fr = int(s.file_frames[inside][beyond][0])
+                raise ConfigError(f"{s.key}.target_file", f"{Path(s.path).name}:{ln}: frame {fr} is outside "
+                                  f"{where}({T} frames: 0..{T - 1})", value=fr)
+            frames, targets = s.file_frames[inside], s.file_targets[inside]
+            if not len(frames):
+                raise ConfigError(f"{s.key}.target_file", f"{Path(s.path).name} lists no frame inside the "
+                                  f"window [{lo}, {hi}]", value=s.path)
+        else:
+            frames = np.arange(lo, hi + 1)
+            if s.kind == "target":
+                targets = np.broadcast_to(s.target, (len(frames), 3))
+            else:
+                e = sk.bone(s.effector)
+                tr = None if motion.translation is None else motion.translation[lo:lo + 1]
+                st = None if motion.stretch is None else motion.stretch[lo:lo + 1]
+                pose = forward_kinematics(sk, motion.root[lo:lo + 1], motion.angles[lo:lo + 1], tr, st)
+                targets = np.broadcast_to(pose.end[0, e] * sk.metres_per_unit, (len(frames), 3))
+        f, w, src = blend_ramps(frames, T, s.blend_frames)
+        out.append(ContactTargets(s.effector, s.start, f, np.array(targets[src]),
+                                  None if s.blend_frames == 0 else w, s.name))
+    return out
+
+
+def contacts_from_config(tables, sk, motion, base_dir: Path, clip: str = "") -> list[ContactTargets]:
+    """``[[contacts]]`` -> ContactTargets for one clip; errors name ``contacts[i].key`` (and the clip)."""
+    return resolve_contacts(validate_contacts(tables, sk, base_dir), sk, motion, clip)
