@@ -1,0 +1,168 @@
+"""Pure-numpy geometry for previews: bone transforms, the fixed camera, the floor.
+
+Nothing here touches OpenGL, so it is importable and testable without a GL context.
+The world is the ASF/AMC world (Y up for CMU) drawn in metres.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+UP = np.array([0.0, 1.0, 0.0])
+
+
+def segment_transforms(starts, ends, rest_length) -> np.ndarray:
+    """Node poses that carry a z-aligned primitive centred at the origin onto segments.
+
+    starts, ends : (..., B, 3) float [m] segment end points
+    rest_length : (B,) float [m] the primitive's own length along z (> 0)
+    Returns (..., B, 4, 4) float: rotation taking +z onto ``ends - starts`` (the minimal
+    rotation; capsules are round, so the twist about the axis does not matter), a
+    scale along z of ``|ends - starts| / rest_length`` (1 unless a bone stretches) and
+    a translation to the segment's midpoint.
+    """
+    starts = np.asarray(starts, dtype=np.float64)
+    ends = np.asarray(ends, dtype=np.float64)
+    d = ends - starts
+    n = np.linalg.norm(d, axis=-1)
+    u = d / np.where(n > 0, n, 1.0)[..., None]
+    u[n == 0] = (0.0, 0.0, 1.0)
+    # Rodrigues for the rotation z -> u: R = I + [v]x + [v]x^2 / (1 + c), v = z x u.
+    c = u[..., 2]
+    vx, vy = -u[..., 1], u[..., 0]
+    k = 1.0 / np.maximum(1.0 + c, 1e-12)
+    R = np.zeros(d.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1.0 - k * vy * vy
+    R[..., 0, 1] = k * vx * vy
+    R[..., 0, 2] = vy
+    R[..., 1, 0] = k * vx * vy
+    R[..., 1, 1] = 1.0 - k * vx * vx
+    R[..., 1, 2] = -vx
+    R[..., 2, 0] = -vy
+    R[..., 2, 1] = vx
+    R[..., 2, 2] = 1.0 - k * (vx * vx + vy * vy)
+    flip = c < -1.0 + 1e-9  # u = -z: half turn about x
+    R[flip] = np.diag([1.0, -1.0, -1.0])
+    M = np.zeros(d.shape[:-1] + (4, 4))
+    M[..., :3, :3] = R
+    M[..., :3, 2] *= (n / np.asarray(rest_length, dtype=np.float64))[..., None]
+    M[..., :3, 3] = 0.5 * (starts + ends)
+    M[..., 3, 3] = 1.0
+    return M
+
+
+def translations(points) -> np.ndarray:
+    """(..., N, 3) [m] -> (..., N, 4, 4) pure translations."""
+    points = np.asarray(points, dtype=np.float64)
+    M = np.zeros(points.shape[:-1] + (4, 4))
+    M[..., [0, 1, 2, 3], [0, 1, 2, 3]] = 1.0
+    M[..., :3, 3] = points
+    return M
+
+
+class Camera(NamedTuple):
+    """A fixed perspective camera.
+
+    pose : (4, 4) float, camera-to-world (looks along its -z, +y up: OpenGL / pyrender)
+    yfov : vertical field of view [rad]
+    znear, zfar : clip distances [m]
+    """
+
+    pose: np.ndarray
+    yfov: float
+    znear: float
+    zfar: float
+
+
+def look_at(eye, target, up=UP) -> np.ndarray:
+    """Camera-to-world (4, 4) for a camera at ``eye`` looking at ``target``."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    back = eye - target
+    back /= np.linalg.norm(back)
+    right = np.cross(up, back)
+    if np.linalg.norm(right) < 1e-9:  # looking straight down/up
+        right = np.array([1.0, 0.0, 0.0])
+    right /= np.linalg.norm(right)
+    true_up = np.cross(back, right)
+    M = np.eye(4)
+    M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = right, true_up, back, eye
+    return M
+
+
+def view_direction(root_xz, elevation_deg=20.0, default_azimuth_deg=30.0) -> np.ndarray:
+    """Unit vector from the scene centre towards the camera.
+
+    root_xz : (T, 2) float [m] horizontal root path. When the path spans more than
+    0.5 m the camera looks across its main direction (a walk is seen from the side);
+    otherwise from ``default_azimuth_deg`` about +y, measured from +z (a 3/4 view).
+    The camera is raised by ``elevation_deg``.
+    """
+    root_xz = np.asarray(root_xz, float)
+    centred = root_xz - root_xz.mean(axis=0)
+    azimuth = np.radians(default_azimuth_deg)
+    horizontal = np.array([np.sin(azimuth), np.cos(azimuth)])  # (x, z)
+    if len(root_xz) > 1 and np.ptp(root_xz, axis=0).max() > 0.5:
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        travel = vt[0]
+        side = np.array([-travel[1], travel[0]])
+        # Of the two sides, take the one nearer the default view, so the choice is stable.
+        horizontal = side if side @ horizontal >= 0 else -side
+    e = np.radians(elevation_deg)
+    v = np.array([horizontal[0] * np.cos(e), np.sin(e), horizontal[1] * np.cos(e)])
+    return v / np.linalg.norm(v)
+
+
+def fit_camera(points, aspect: float, direction, yfov=np.radians(40.0), margin=1.08) -> Camera:
+    """The nearest camera along ``direction`` that sees every point.
+
+    points : (N, 3) float [m] everything that must stay in view (all joints on all
+        frames, obstacles' bounds, targets)
+    aspect : width / height
+    direction : (3,) unit vector from the centre of the points' bounds towards the camera
+    For each point (camera-frame offsets x right, y up, z towards the camera from the
+    centre) the distance d must satisfy ``|x| <= (d - z) tan(hfov/2)`` and the same for
+    y with the vertical fov; d is the largest such bound times ``margin``.
+    """
+    points = np.asarray(points, float).reshape(-1, 3)
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points) == 0:
+        points = np.zeros((1, 3))
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    pose = look_at(centre + direction, centre)
+    q = points - centre
+    x, y, z = q @ pose[:3, 0], q @ pose[:3, 1], q @ pose[:3, 2]
+    ty = np.tan(yfov / 2.0)
+    tx = ty * aspect
+    need = np.maximum(z + np.abs(x) / tx, z + np.abs(y) / ty)
+    d = max(float(need.max()) * margin, 0.5)
+    pose = look_at(centre + d * np.asarray(direction, float), centre)
+    radius = float(np.linalg.norm(hi - lo)) / 2.0
+    return Camera(pose=pose, yfov=float(yfov), znear=max(0.01, 0.02 * d), zfar=d + 4.0 * radius + 20.0)
+
+
+def checker_floor(lo_xz, hi_xz, height: float, tile: float = 0.5, colours=((0.82, 0.82, 0.80), (0.70, 0.70, 0.68))):
+    """A checkerboard floor (the grid) as triangle arrays, square tiles of ``tile`` [m].
+
+    lo_xz, hi_xz : (2,) float [m] area to cover (rounded outwards to whole tiles)
+    height : [m] y of the floor
+    Returns vertices (4N, 3) float, faces (2N, 3) int, face_colours (2N, 3) float in [0, 1].
+    """
+    i0 = np.floor(np.asarray(lo_xz, float) / tile).astype(int)
+    i1 = np.ceil(np.asarray(hi_xz, float) / tile).astype(int)
+    ix, iz = np.meshgrid(np.arange(i0[0], i1[0]), np.arange(i0[1], i1[1]), indexing="ij")
+    ix, iz = ix.ravel(), iz.ravel()
+    x0, z0 = ix * tile, iz * tile
+    corners = np.stack(
+        [np.stack([x0, z0], -1), np.stack([x0, z0 + tile], -1),
+         np.stack([x0 + tile, z0 + tile], -1), np.stack([x0 + tile, z0], -1)], axis=1
+    )  # (N, 4, 2), counter-clockwise seen from +y
+    verts = np.empty((len(ix), 4, 3))
+    verts[..., 0], verts[..., 1], verts[..., 2] = corners[..., 0], height, corners[..., 1]
+    base = 4 * np.arange(len(ix))[:, None]
+    faces = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]])
+    parity = (ix + iz) % 2
+    colour = np.asarray(colours, float)[np.concatenate([parity, parity])]
+    return verts.reshape(-1, 3), faces, colour
