@@ -38,6 +38,11 @@ from .limits import allowed_range, column_limits, locked
 MAX_STEP_RAD = 0.5
 #: relative cut-off of singular values in the pseudo-inverse
 RCOND = 1e-8
+#: a frame whose best error improved by less than STALL_FRACTION of its remaining
+#: gap to epsilon within STALL_ITERATIONS iterations has stalled (an unreachable target
+#: in practice): it stops, unconverged
+STALL_FRACTION = 0.1
+STALL_ITERATIONS = 8
 
 
 def activity(contacts: Sequence[ContactTargets], T: int) -> tuple[np.ndarray, np.ndarray]:
@@ -150,6 +155,8 @@ def _solve_chunk(sk: Skeleton, pr: Problem, motion: Motion, idx, contacts, rows,
     out_it = np.zeros(F, dtype=np.int64)
     out_ok = np.zeros(F, dtype=bool)
     best_score = np.full(F, np.inf)
+    ref_score = np.full(F, np.inf)
+    ref_it = np.zeros(F, dtype=np.int64)
     st = _Chunk(live=np.arange(F), q=q, lo=lo, hi=hi, goal=goal, base=base)
     eps_u = cfg.epsilon / mpu
     damp_u = cfg.damping / mpu
@@ -188,7 +195,13 @@ def _solve_chunk(sk: Skeleton, pr: Problem, motion: Motion, idx, contacts, rows,
         out_it[bl] = it
         ok = finite & (step_err <= cfg.epsilon) & (np.asarray(bone_pen) <= 0.0)
         out_ok[live[ok]] = err[ok] <= cfg.epsilon
-        done = ok | ~finite | (it >= cfg.max_iterations)
+        ref = ref_score[live]
+        gap = np.where(np.isfinite(ref), np.maximum(ref - cfg.epsilon, 0.0), 0.0)
+        gain = np.isinf(ref) | (score < ref - STALL_FRACTION * gap)
+        ref_score[live[gain]] = score[gain]
+        ref_it[live[gain]] = it
+        stalled = it - ref_it[live] >= STALL_ITERATIONS
+        done = ok | ~finite | stalled | (it >= cfg.max_iterations)
         if done.all():
             break
         if done.any():
@@ -203,6 +216,15 @@ def _solve_chunk(sk: Skeleton, pr: Problem, motion: Motion, idx, contacts, rows,
         free &= pr.free[:, None]
         Jm *= free[None]
         dq, (U, f) = gram_step(Jm, e, cfg.method, damp_u)
+        # A free dof on a bound that the step still pushes outward is dropped too, and
+        # those frames' steps redone (one active-set pass).
+        out = locked(st.q, st.lo, st.hi, dq) & free
+        redo = np.flatnonzero(out.any(axis=0))
+        if len(redo):
+            free[:, redo] &= ~out[:, redo]
+            Jr = Jm[..., redo] * free[None, :, redo]
+            dq_r, (U_r, f_r) = gram_step(Jr, e[:, redo], cfg.method, damp_u)
+            Jm[..., redo], dq[:, redo], U[redo], f[redo] = Jr, dq_r, U_r, f_r
         if bone_obs:
             cl = tasks.closest_per_bone(bone_obs, fk.start[chain_slots], fk.end[chain_slots], mpu)
             act = cl.violation > 0
