@@ -9,8 +9,8 @@ The math (docs/retarget.md has the derivation):
   otherwise). A target bone whose source skips bones gets the product of their ``L``.
 - The root keeps its world rotation: ``M_t = C_t,root^T C_s,root M_s``.
 - The root position is scaled about the world origin on the floor by ``scale``, by
-  default the ratio of leg lengths (femur + tibia, in metres), so root height and
-  stride follow the target's legs.
+  default the ratio of standing leg lengths (rest-pose root height above the feet, in
+  metres), so root height and stride follow the target's legs.
 
 :func:`retarget_clip` adds the contact step: foot plants detected on the *source*
 motion, moved to the target's scaled world, solved with IK on the target skeleton.
@@ -25,13 +25,12 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .errors import ConfigError, choices_text
-from .kinematics import forward_kinematics
 from .rotations import axis_rotation, euler_matrix
 from .skeleton import ROTATION_DOFS, Motion, Skeleton
 
 RETARGET_KEYS = ("skeleton", "map", "scale")
-#: The bones whose lengths define the leg length (summed per leg, legs averaged).
-LEGS = (("lfemur", "ltibia"), ("rfemur", "rtibia"))
+#: The leg end bones: a leg is the chain from the root down to one of them.
+FEET = ("ltoes", "rtoes")
 #: Limbs reported in the length-ratio table (bones summed per limb, source names).
 LIMBS = {
     "left leg": ("lfemur", "ltibia"),
@@ -54,7 +53,7 @@ class RetargetConfig:
     map : source bone name -> target bone name, for bones named differently; bones not
         in the map pair by equal names
     scale : root-position scale (root height and stride); None derives it from the
-        leg lengths (target femur + tibia over source femur + tibia, in metres)
+        standing leg lengths (:func:`leg_length_m`: target over source, in metres)
     """
 
     skeleton: Path
@@ -350,16 +349,31 @@ def _trace_two(R, a, b, i, j):
 
 
 # ------------------------------------------------------------------------ scaling
-def leg_length_m(sk: Skeleton, legs=LEGS) -> float:
-    """Mean leg length [m]: per leg the summed lengths of its bones (femur + tibia)."""
-    missing = [b for leg in legs for b in leg if b not in sk.index]
+def leg_length_m(sk: Skeleton, feet: Sequence[str] = FEET) -> float:
+    """Standing leg length [m]: in the rest pose, the height of the root above the lowest
+    point of each leg chain (root .. foot end bone), averaged over the legs. The rest pose
+    is taken from the bone vectors as written (the root's ``orientation`` left out).
+
+    This is the hip height the root keeps when the skeleton stands with its feet on the
+    floor, so scaling the root by a ratio of these keeps rest-pose feet on the floor.
+    """
+    missing = [b for b in feet if b not in sk.index]
     if missing:
         raise ConfigError(
             "retarget.scale",
             f"cannot derive the scale: skeleton lacks {', '.join(missing)} (map them or set retarget.scale)",
             value=None)
-    lengths = [sum(sk.length[sk.index[b]] for b in leg) for leg in legs]
-    return float(np.mean(lengths)) * sk.metres_per_unit
+    heights = []
+    for f in feet:
+        # Rest pose without the root's orientation: joints at the running sum of bone vectors.
+        chain = sk.chain("root", f)
+        drop = np.cumsum([sk.length[b] * sk.direction[b][UP_AXIS] for b in chain])
+        heights.append(-min(drop.min(), 0.0))
+    h = float(np.mean(heights)) * sk.metres_per_unit
+    if not h > 0:
+        raise ConfigError("retarget.scale", f"cannot derive the scale: the rest-pose legs of {sk.name!r} do not "
+                                            "reach below the root; set retarget.scale", value=None)
+    return h
 
 
 def _target_names(names: Mapping[str, str], bones: Sequence[str]) -> tuple:
@@ -367,10 +381,8 @@ def _target_names(names: Mapping[str, str], bones: Sequence[str]) -> tuple:
 
 
 def derive_scale(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None) -> float:
-    """Root-position scale from the skeletons: target leg length / source leg length."""
-    names = dict(names or {})
-    dst_legs = tuple(_target_names(names, leg) for leg in LEGS)
-    return leg_length_m(dst, dst_legs) / leg_length_m(src, LEGS)
+    """Root-position scale from the skeletons: target standing leg length / source's."""
+    return leg_length_m(dst, _target_names(dict(names or {}), FEET)) / leg_length_m(src, FEET)
 
 
 def limb_ratios(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None) -> dict:
@@ -474,8 +486,7 @@ def transfer_report(src: Skeleton, dst: Skeleton, result: Transfer, names: Mappi
     return {
         "scale": result.scale,
         "leg_length_source_m": _safe(lambda: leg_length_m(src)),
-        "leg_length_target_m": _safe(lambda: leg_length_m(dst, tuple(_target_names(dict(names or {}), leg)
-                                                                        for leg in LEGS))),
+        "leg_length_target_m": _safe(lambda: leg_length_m(dst, _target_names(dict(names or {}), FEET))),
         "limb_length_ratio": limb_ratios(src, dst, names),
         "unmapped_target_bones": [dst.names[t] for t in range(1, dst.n_bones) if src_of[t] < 0],
         "dropped_source_bones": lost,

@@ -12,6 +12,7 @@ from retarget.acclaim import format_amc, parse_amc, read_asf
 from retarget.errors import ConfigError
 from retarget.kinematics import motion_fk
 from retarget.rotations import euler_matrix
+from retarget.skeleton import zero_motion
 from retarget.transfer import (
     RetargetConfig, bone_map, derive_scale, dof_angles, euler_angles, leg_length_m, local_rotations,
     rotation_angle, transfer, transfer_report,
@@ -152,19 +153,42 @@ def test_missing_dofs_project_and_report(sk02, walk_part):
     assert "lhumerus" in transfer_report(sk02, dst, out)["max_residual_deg"]
 
 
+def _hip_height(sk, foot):
+    """Rest-pose drop from the root to the lowest joint of the leg chain, from the ASF numbers."""
+    y = np.cumsum([sk.length[b] * sk.direction[b][1] for b in sk.chain("root", foot)])
+    return -min(y.min(), 0.0) * sk.metres_per_unit
+
+
 def test_longer_legs_scale_root_height_and_stride(sk02, walk_part):
     dst = longer_legs(sk02)
-    assert derive_scale(sk02, dst) == pytest.approx(1.2, rel=1e-14)
+    expect = np.mean([_hip_height(dst, f) for f in ("ltoes", "rtoes")]) / np.mean(
+        [_hip_height(sk02, f) for f in ("ltoes", "rtoes")])
+    s = derive_scale(sk02, dst)
+    assert s == pytest.approx(expect, rel=1e-12) and 1.15 < s < 1.2
     out = transfer(sk02, walk_part, dst)
     ps, pd = motion_fk(sk02, walk_part), motion_fk(dst, out.motion)
-    np.testing.assert_allclose(pd.start[:, 0], 1.2 * ps.start[:, 0], rtol=1e-14)
+    np.testing.assert_allclose(pd.start[:, 0], s * ps.start[:, 0], rtol=1e-14)
     stride_s = np.linalg.norm(ps.start[-1, 0, [0, 2]] - ps.start[0, 0, [0, 2]])
     stride_d = np.linalg.norm(pd.start[-1, 0, [0, 2]] - pd.start[0, 0, [0, 2]])
-    assert stride_d == pytest.approx(1.2 * stride_s, rel=1e-12)
+    assert stride_d == pytest.approx(s * stride_s, rel=1e-12)
     # an explicit scale wins; the floor height is the pivot
     out = transfer(sk02, walk_part, dst, scale=1.1, ground_m=0.05)
     h = motion_fk(dst, out.motion).start[:, 0, 1] * dst.metres_per_unit
     np.testing.assert_allclose(h - 0.05, 1.1 * (ps.start[:, 0, 1] * sk02.metres_per_unit - 0.05), atol=1e-12)
+
+
+def test_standing_on_the_floor_stays_on_the_floor(sk02):
+    """Rest pose with the lowest foot point on y = 0: after the transfer, still on y = 0."""
+    def feet_low(sk, pose):  # mean over the legs of each leg's lowest point
+        return np.mean([pose.end[:, sk.chain("root", f), 1].min(axis=1) for f in ("ltoes", "rtoes")], axis=0)
+
+    rest = zero_motion(sk02, 2)
+    low = feet_low(sk02, motion_fk(sk02, rest))[0]
+    rest = rest.with_changes(root=np.array([[0.0, -low, 0.0], [10.0, -low, 5.0]]))
+    for factor in (0.8, 1.2, 1.5):
+        dst = longer_legs(sk02, factor)
+        pose = motion_fk(dst, transfer(sk02, rest, dst).motion)
+        np.testing.assert_allclose(feet_low(dst, pose), 0.0, atol=1e-12)
 
 
 def test_other_file_units_keep_metres(sk02, walk_part):
@@ -183,7 +207,7 @@ def _renamed(sk, renames):
 
 
 def test_name_map_pairs_renamed_bones(sk02, walk_part):
-    ren = {"lfemur": "LeftUpLeg", "ltibia": "LeftLeg", "lhumerus": "LeftArm"}
+    ren = {"lfemur": "LeftUpLeg", "ltibia": "LeftLeg", "ltoes": "LeftToeBase", "lhumerus": "LeftArm"}
     dst = _renamed(sk02, ren)
     out = transfer(sk02, walk_part, dst, names=ren)
     np.testing.assert_allclose(out.motion.angles, walk_part.angles, atol=1e-12)
@@ -191,7 +215,7 @@ def test_name_map_pairs_renamed_bones(sk02, walk_part):
     # without the map those bones stay at rest, and the legs cannot be measured
     with pytest.raises(ConfigError) as e:
         transfer(sk02, walk_part, dst)
-    assert e.value.key == "retarget.scale" and "lfemur" in str(e.value)
+    assert e.value.key == "retarget.scale" and "ltoes" in str(e.value)
     out = transfer(sk02, walk_part, dst, scale=1.0)
     assert np.all(out.motion.angles[:, dst.index["LeftUpLeg"]] == 0)
     assert "LeftUpLeg" in transfer_report(sk02, dst, out)["unmapped_target_bones"]
