@@ -270,7 +270,7 @@ def resolve_contacts(specs, sk, motion, clip: str = "") -> list[ContactTargets]:
                               f"({T} frames: 0..{T - 1})", value=list(s.window))
         lo, hi = s.window if s.window is not None else (0, T - 1)
         if s.kind == "target_file":
-            inside = (s.file_frames >= lo) & (s.file_frames <= hi)
+            inside = (s.file_frames >= lo) & (s.file_frames <= hi) if s.window else np.ones(len(s.file_frames), bool)
             beyond = s.file_frames[inside] >= T
             if np.any(beyond):
                 ln = int(s.file_lines[inside][beyond][0])

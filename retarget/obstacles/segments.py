@@ -2,12 +2,14 @@
 
 Each bone is a capsule of radius ``radius`` around its segment start-end. Its
 clearance is ``min over the segment of dist(point) - radius``, found by sampling
-``samples`` evenly spaced points (ends included) and then refining the best sample
-with one parabola step through it and its two neighbours, evaluated exactly. For a
-plane (and any obstacle whose distance is linear along the bone) the end samples
-are exact; for smooth curved obstacles the refinement leaves an error of order
-``(h/2)^4`` (h = bone length / (samples - 1)); only a feature narrower than ``h``
-(a thin edge poking between two samples) can be missed by up to its protrusion.
+``samples`` evenly spaced points (ends included, default 8), then refining around the
+best sample: one parabola step through it and its two neighbours, then
+``refine_steps`` golden-section evaluations (default 10) of the bracket
+``[u_best - h, u_best + h]`` (h = 1 / (samples - 1) of the bone), all evaluated
+exactly. For a plane the end samples are already exact; for a distance that is
+unimodal in the bracket (any convex obstacle, inside or out) the search narrows the
+minimum's position to ``2h * 0.618^(refine_steps - 1)`` of the bone. What sampling can
+miss is a feature narrower than ``h`` (a thin edge poking between two samples).
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from .base import BONE_RADIUS_M, SAMPLES_PER_BONE, Obstacle
+
+REFINE_STEPS = 10
 
 
 class BoneClearance(NamedTuple):
@@ -50,7 +54,8 @@ def _nearest(obstacles, P, cutoff):
 
 
 def bone_clearance(starts, ends, obstacles: Sequence[Obstacle], radius: float = BONE_RADIUS_M,
-                   samples: int = SAMPLES_PER_BONE, bones=None, cutoff: float | None = None) -> BoneClearance:
+                   samples: int = SAMPLES_PER_BONE, bones=None, cutoff: float | None = None,
+                   refine_steps: int = REFINE_STEPS) -> BoneClearance:
     """Minimum clearance along every bone segment over all obstacles, batched over frames.
 
     starts, ends : (T, J, 3) float [m] bone start and end points (FK * metres_per_unit)
@@ -60,6 +65,8 @@ def bone_clearance(starts, ends, obstacles: Sequence[Obstacle], radius: float = 
     bones : indices of the bones to measure (default all)
     cutoff : [m] passed to ``Obstacle.query``: obstacles farther than this from a
         point's bounds box report a lower bound (fast path for the IK loop)
+    refine_steps : golden-section evaluations around the best sample (0 = samples and
+        one parabola step only; each step costs one query of T x B points)
     """
     starts = np.asanyarray(starts, dtype=np.float64)
     ends = np.asanyarray(ends, dtype=np.float64)
@@ -88,23 +95,44 @@ def bone_clearance(starts, ends, obstacles: Sequence[Obstacle], radius: float = 
     with np.errstate(divide="ignore", invalid="ignore"):
         vertex = u[c] + 0.5 * h * (dm - dp) / curv
     ui = u[i]
-    ok = np.isfinite(vertex) & (curv > 0)
-    ustar = np.clip(np.where(ok, vertex, ui), np.maximum(ui - h, 0.0), np.minimum(ui + h, 1.0))
     best_d = take(i)
     flat = (np.arange(T * B) * samples + i.reshape(-1))
     best_n = normal[flat].reshape(T, B, 3)
     best_w = which[flat].reshape(T, B)
-    refine = ok & (ustar != ui)
-    if np.any(refine):
-        Q = a[refine] + ustar[refine, None] * (b - a)[refine]
-        qd, qn, qw = _nearest(obstacles, Q, cutoff)
-        gain = qd < best_d[refine]
-        sel = np.flatnonzero(refine.reshape(-1))[gain]
-        best_d.reshape(-1)[sel] = qd[gain]
-        best_n.reshape(-1, 3)[sel] = qn[gain]
-        best_w.reshape(-1)[sel] = qw[gain]
-        ui = ui.copy()
-        ui.reshape(-1)[sel] = ustar[refine][gain]
+    ab = b - a
+
+    def consider(uq):
+        """Evaluate the bones at fractions uq (T, B); keep what beats the best so far."""
+        nonlocal ui
+        qd, qn, qw = _nearest(obstacles, (a + uq[..., None] * ab).reshape(-1, 3), cutoff)
+        qd = qd.reshape(T, B)
+        gain = qd < best_d
+        best_d[gain] = qd[gain]
+        best_n[gain] = qn.reshape(T, B, 3)[gain]
+        best_w[gain] = qw.reshape(T, B)[gain]
+        ui = np.where(gain, uq, ui)
+        return qd
+
+    lo, hi = np.maximum(ui - h, 0.0), np.minimum(ui + h, 1.0)
+    ok = np.isfinite(vertex) & (curv > 0)
+    if np.any(ok):
+        consider(np.clip(np.where(ok, vertex, ui), lo, hi))
+    if refine_steps > 0:
+        # Golden-section search of the bracket around the best sample: exact in the
+        # limit for a distance that is unimodal there (any convex obstacle, inside
+        # or out), and it also finds kinks (box edges, where two obstacles meet)
+        # that a parabola misses.
+        g = (np.sqrt(5.0) - 1.0) / 2.0
+        x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        f1, f2 = consider(x1), consider(x2)
+        for _ in range(refine_steps - 1):
+            left = f1 < f2
+            hi = np.where(left, x2, hi)
+            lo = np.where(left, lo, x1)
+            xn = np.where(left, hi - g * (hi - lo), lo + g * (hi - lo))
+            fn = consider(xn)
+            x1, x2 = np.where(left, xn, x2), np.where(left, x1, xn)
+            f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
     out.clearance[:, idx] = best_d - radius
     out.point[:, idx] = a + ui[..., None] * (b - a)
     out.normal[:, idx] = best_n
