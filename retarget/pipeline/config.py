@@ -19,7 +19,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import ConfigError, RetargetError, SkeletonError, choices_text
+from ..errors import ConfigError, RetargetError
 from ..ik.config import SolverConfig
 from ..stability import StabilityConfig
 
@@ -284,7 +284,10 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
     feet = None
     if "feet" in raw:
         mod = _require("retarget.feet", "feet", path)
-        feet = build_section(mod.FeetConfig, raw["feet"], "feet", path)
+        try:
+            feet = mod.FeetConfig.from_table(raw["feet"])
+        except ConfigError as e:
+            raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
     retarget = None
     if "retarget" in raw:
         mod = _require("retarget.transfer", "retarget", path)
@@ -355,18 +358,10 @@ def validate_for_skeletons(cfg: PipelineConfig, skeletons) -> None:
 
 
 def _check_feet(cfg, feet, sk) -> None:
-    names = list(getattr(feet, "feet", ()))
-    starts = getattr(feet, "start", None)
-    for i, foot in enumerate(names):
-        if foot not in sk.index:
-            raise ConfigError("feet.feet", f"unknown bone {foot!r}; bones: {choices_text(sk.names)}",
-                              value=foot, choices=sk.names, path=cfg.path or None)
-        start = starts[i] if isinstance(starts, (list, tuple)) and i < len(starts) else starts
-        if isinstance(start, str):
-            try:
-                sk.chain(start, foot)
-            except SkeletonError as e:
-                raise ConfigError("feet.start", str(e), value=start, choices=e.choices, path=cfg.path or None) from None
+    try:
+        feet.check_skeleton(sk)
+    except ConfigError as e:
+        raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
 
 
 def file_sha256(path) -> str:

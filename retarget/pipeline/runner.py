@@ -26,6 +26,8 @@ from .outputs import (MARKER, input_digests, inside, read_marker, remove_marker,
                       write_json, write_marker)
 from .stages import ClipTask
 
+SCHEDULER_TIMEOUT = "10s"  # how long to wait for a Dask scheduler to answer
+
 
 @dataclass(frozen=True)
 class Job:
@@ -139,6 +141,7 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
     try:
         if clip_dir.exists():
             remove_marker(clip_dir)  # from here until the new marker, the clip counts as incomplete
+            _remove_temporaries(clip_dir)
         loaded = stages.load(task, cfg)
         tg = stages.targets(loaded, cfg)
         solved = stages.solve(tg, cfg)
@@ -166,6 +169,13 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
         _remove_outputs(out_dir, clip_dir, task)
         return {**base, "status": "failed", "reason": _one_line(e), "frames": 0, "resumed": False,
                 "timings": {k: round(v, 6) for k, v in timings.items()}}
+
+
+def _remove_temporaries(folder: Path) -> None:
+    """Temp files of atomic writes that a killed run left behind (``.NAME.XXXX.tmp``)."""
+    for p in folder.glob(".*.tmp"):
+        if p.is_file() and not p.is_symlink():
+            p.unlink(missing_ok=True)
 
 
 def _remove_outputs(out_dir: Path, clip_dir: Path, task: ClipTask) -> None:
@@ -211,7 +221,7 @@ def _stream_dask(tasks, cfg, out, resume, address) -> Iterator[dict]:
     except ImportError:
         raise ConfigError("--scheduler", "needs dask distributed: pip install 'dask[distributed]'") from None
     try:
-        client = distributed.Client(address, timeout="10s")
+        client = distributed.Client(address, timeout=SCHEDULER_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as e:
         raise ConfigError("--scheduler", f"cannot reach the Dask scheduler at {address}: {_one_line(e)}",
                           value=address) from None
@@ -303,6 +313,7 @@ def run_job(job: Job, out, workers: int | None = None, scheduler: str | None = N
     t0 = time.perf_counter()
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    _remove_temporaries(out)
     workers = workers or os.cpu_count() or 1
     tasks = job.tasks
     if scheduler:

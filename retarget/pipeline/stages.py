@@ -163,7 +163,7 @@ def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
     if cfg.contacts:
         mod = importlib.import_module("retarget.contacts")
         contacts = tuple(mod.contacts_from_config(cfg.contact_tables(), loaded.skeleton, loaded.motion,
-                                                  Path(cfg.base_dir)))
+                                                  Path(cfg.base_dir), clip=loaded.task.name))
     plants = ()
     if cfg.feet is not None and getattr(cfg.feet, "enabled", False):
         feet = importlib.import_module("retarget.feet")
@@ -218,9 +218,10 @@ def check(solved: Solved, cfg: PipelineConfig) -> Result:
     feet = {}
     if tg.plants:
         mod = importlib.import_module("retarget.feet")
+        up = cfg.feet.up_axis
         feet = {"plants": len(tg.plants),
-                "skate_before": mod.foot_skate(loaded.skeleton, loaded.motion, list(tg.plants)),
-                "skate_after": mod.foot_skate(loaded.skeleton, checked.motion, list(tg.plants))}
+                "skate_before": mod.foot_skate(loaded.skeleton, loaded.motion, list(tg.plants), up_axis=up),
+                "skate_after": mod.foot_skate(loaded.skeleton, checked.motion, list(tg.plants), up_axis=up)}
     return Result(tg, checked, feet, time.perf_counter() - t0)
 
 

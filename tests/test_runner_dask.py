@@ -1,0 +1,53 @@
+"""The same clips on a Dask LocalCluster give the same outputs as the local runner."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from retarget.pipeline import prepare, run_job
+from tests.test_runner import make_clips, outputs, pipeline
+
+distributed = pytest.importorskip("distributed")
+
+
+class Quiet:
+    def __init__(self, total):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
+
+    def update(self, s):
+        pass
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_matches_local(tmp_path):
+    make_clips(tmp_path)
+    job = prepare(pipeline(tmp_path, "[feet]\nenabled = true\n"))  # the solver runs on the workers too
+    local = run_job(job, tmp_path / "local", workers=1, progress=Quiet)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        remote = run_job(job, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=Quiet)
+    assert local.exit_code == remote.exit_code == 1
+    assert outputs(tmp_path / "dask") == outputs(tmp_path / "local")
+    summary = json.loads((tmp_path / "dask" / "summary.json").read_text())
+    assert summary["scheduler"].startswith("tcp://") and summary["workers"] is None
+    assert [c["status"] for c in summary["clips"]] == ["ok", "ok", "ok", "failed"]
+
+
+def test_unreachable_scheduler_is_a_usage_error(tmp_path, monkeypatch):
+    from retarget.errors import ConfigError
+    from retarget.pipeline import runner
+
+    monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", "1s")
+
+    make_clips(tmp_path)
+    job = prepare(pipeline(tmp_path))
+    with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
+        run_job(job, tmp_path / "o", scheduler="tcp://127.0.0.1:1", progress=Quiet)
