@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import export, inspect_fk, run
+from . import export, inspect_fk, render, run
 
 app = typer.Typer(
     name="retarget",
@@ -19,6 +19,7 @@ app.command("export")(export.export)
 
 # Commands added by later modules register here, one line each.
 app.command("run")(run.run)
+app.command("render")(render.render)
 
 
 def main() -> None:
