@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -417,13 +417,13 @@ class Transfer:
 
 
 def transfer(src: Skeleton, motion: Motion, dst: Skeleton, names: Mapping[str, str] | None = None,
-             scale: float | None = None, ground_m: float = 0.0) -> Transfer:
+             scale: float | None = None, ground_m: float = 0.0, up_axis: int = UP_AXIS) -> Transfer:
     """Move a motion of ``src`` onto ``dst``: same local rotations, scaled root path.
 
     names : source -> target bone names for bones named differently (see :func:`bone_map`)
     scale : root-position scale; None derives it from leg lengths (:func:`derive_scale`)
-    ground_m : [m] height of the floor (y) in the source world; the root path is
-        scaled about the point (0, ground, 0), so the floor stays where it is
+    ground_m : [m] height of the floor along ``up_axis`` (0, 1, 2; CMU: 1 = y); the root
+        path is scaled about the point (0, ground, 0), so the floor stays where it is
     returns : Transfer (the motion lists bones for AMC writing in the source's order)
     """
     src_of = bone_map(src, dst, names)
@@ -446,7 +446,7 @@ def transfer(src: Skeleton, motion: Motion, dst: Skeleton, names: Mapping[str, s
         M = Cd[t].T @ L if t == 0 else Cd[t].T @ L @ Cd[t]
         ref = motion.angles[:, s] if set(axes) == set(rotation_axes(src, s)) else None
         angles[:, t], residual[:, t] = dof_angles(M, axes, ref)
-    root = _scaled_root(src, motion.root, dst, scale, ground_m)
+    root = _scaled_root(src, motion.root, dst, scale, ground_m, up_axis)
     order = [int(np.flatnonzero(src_of == s)[0]) for s in (motion.bone_order or range(src.n_bones))
              if np.any(src_of == s)]
     order = [t for t in order if dst.dofs[t]]
@@ -468,11 +468,12 @@ def _chain_rotation(src, L_src, src_of, dst, t) -> np.ndarray:
     return L
 
 
-def _scaled_root(src: Skeleton, root: np.ndarray, dst: Skeleton, scale: float, ground_m: float) -> np.ndarray:
+def _scaled_root(src: Skeleton, root: np.ndarray, dst: Skeleton, scale: float, ground_m: float,
+                 up_axis: int) -> np.ndarray:
     """Target root translation [dst file units]: source world root position scaled about the floor."""
     pos_m = (src.position + root) * src.metres_per_unit
     pivot = np.zeros(3)
-    pivot[UP_AXIS] = ground_m
+    pivot[up_axis] = ground_m
     world_m = pivot + scale * (pos_m - pivot)
     return world_m / dst.metres_per_unit - dst.position
 
@@ -499,3 +500,144 @@ def _safe(f):
         return f()
     except ConfigError:
         return None
+
+
+# ------------------------------------------------------------------- contacts + IK
+class Retargeted(NamedTuple):
+    """What :func:`retarget_clip` returns; unpacks as ``motion, report``.
+
+    motion : the target skeleton's motion (after IK when contacts were solved)
+    report : JSON-ready dict (see :func:`retarget_clip`)
+    """
+
+    motion: Motion
+    report: dict
+
+
+def move_contacts(contacts: Sequence, src: Skeleton, dst: Skeleton, source_of: np.ndarray, scale: float,
+                  ground_m: float = 0.0, up_axis: int = UP_AXIS) -> list:
+    """Source-world contacts (e.g. detected foot plants) as target-world contacts.
+
+    Bones are renamed through the bone map; horizontal target positions are scaled by
+    ``scale`` about the world origin (like the root path) while heights keep their
+    distance above the floor ``ground_m`` (and never go below it): a planted foot stays
+    on the floor. Contacts whose effector or start has no target bone raise ConfigError.
+
+    contacts : ContactTargets with targets [m] in the source world
+    returns : list of ContactTargets for ``dst`` (same frames, weights and names)
+    """
+    from .ik import ContactTargets
+
+    def target_bone(name: str, what: str) -> str:
+        hits = np.flatnonzero(source_of == src.bone(name))
+        if hits.size == 0:
+            raise ConfigError("retarget.map", f"contact {what} {name!r} has no bone on the target skeleton; "
+                                              "map it to one", value=name)
+        return dst.names[int(hits[0])]
+
+    horiz = [a for a in range(3) if a != up_axis]
+    out = []
+    for c in contacts:
+        tgt = np.array(c.target, dtype=np.float64)
+        tgt[:, horiz] *= scale
+        tgt[:, up_axis] = np.maximum(tgt[:, up_axis], ground_m)
+        out.append(ContactTargets(target_bone(c.effector, "effector"), target_bone(c.start, "start"),
+                                  np.array(c.frames), tgt, None if c.weight is None else np.array(c.weight), c.name))
+    return out
+
+
+def contact_errors(sk: Skeleton, motion: Motion, contacts: Sequence) -> list[dict]:
+    """Per contact: distance [m] of the effector's end from its target on its full-weight frames."""
+    from .kinematics import motion_fk
+
+    if not contacts:
+        return []
+    end = motion_fk(sk, motion).end
+    rows = []
+    for c in contacts:
+        full = np.asarray(c.weights()) >= 1.0 - 1e-12
+        f = np.asarray(c.frames)[full]
+        d = np.linalg.norm(end[f, sk.bone(c.effector)] * sk.metres_per_unit - np.asarray(c.target)[full], axis=1)
+        rows.append({"name": c.label, "effector": c.effector, "frames": int(len(f)),
+                     "max_m": float(d.max()) if len(d) else 0.0, "mean_m": float(d.mean()) if len(d) else 0.0})
+    return rows
+
+
+def retarget_clip(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: RetargetConfig,
+                  feet_config=None, solver_config=None, *, contacts: Sequence = (), obstacles: Sequence = ()
+                  ) -> Retargeted:
+    """Move a clip onto ``dst_sk``: rotation transfer and root scaling, then contacts by IK.
+
+    With ``feet_config.enabled``, foot plants are detected on the SOURCE motion
+    (``retarget.feet.foot_contacts``), moved to the target world (:func:`move_contacts`:
+    horizontal positions scaled, heights on the floor) and solved on the target
+    together with ``contacts`` (already in the target world, e.g. hand targets) by
+    ``retarget.ik.solve`` (``solver_config``, default SolverConfig()). Without feet and
+    contacts only the transfer runs.
+
+    returns : Retargeted(motion, report); report = transfer_report(...) plus, when IK
+        ran, "contacts": {"plants", "ground_m", "foot_skate_source_m",
+        "foot_skate_before_m", "foot_skate_after_m" (total horizontal travel of planted
+        feet on the source, the transferred and the solved motion), "foot_skate_after",
+        per-plant table, "errors" (per contact, on full-weight frames), "max_error_m",
+        "min_foot_height_m" (lowest planted-foot end above the floor, full-weight frames),
+        "min_foot_height_all_frames_m" (the same feet on every frame), "converged_frames",
+        "active_frames"}
+    """
+    feet_on = feet_config is not None and getattr(feet_config, "enabled", False)
+    up = getattr(feet_config, "up", UP_AXIS) if feet_config is not None else UP_AXIS
+    plants_src, ground = [], 0.0
+    if feet_on:
+        from . import feet
+
+        feet_config.check_skeleton(src_sk)
+        _, ground, _ = feet.detect_plants(src_sk, motion, feet_config)
+        plants_src = feet.foot_contacts(src_sk, motion, feet_config)
+    result = transfer(src_sk, motion, dst_sk, config.map, config.scale, ground_m=ground, up_axis=up)
+    report = transfer_report(src_sk, dst_sk, result, config.map)
+    report["target_skeleton"] = str(config.skeleton)
+    if not feet_on and not contacts:
+        return Retargeted(result.motion, report)
+    from . import feet as feet_mod
+    from .ik import SolverConfig, solve
+
+    plants = move_contacts(plants_src, src_sk, dst_sk, result.source_of, result.scale, ground, up)
+    everything = plants + list(contacts)
+    solution = solve(dst_sk, result.motion, everything, solver_config or SolverConfig(), obstacles)
+    axis = "xyz"[up]
+    after = feet_mod.foot_skate(dst_sk, solution.motion, plants, axis)
+    low = [float(np.min(_plant_end(dst_sk, solution.motion, p)[:, up]) - ground) for p in plants]
+    errors = contact_errors(dst_sk, solution.motion, everything)
+    report["contacts"] = {
+        "plants": len(plants),
+        "ground_m": float(ground),
+        "foot_skate_source_m": feet_mod.foot_skate(src_sk, motion, plants_src, axis)["total_m"],
+        "foot_skate_before_m": feet_mod.foot_skate(dst_sk, result.motion, plants, axis)["total_m"],
+        "foot_skate_after_m": after["total_m"],
+        "foot_skate_after": after["plants"],
+        "errors": errors,
+        "max_error_m": max((e["max_m"] for e in errors), default=0.0),
+        "min_foot_height_m": min(low, default=None),
+        "min_foot_height_all_frames_m": _lowest(dst_sk, solution.motion, plants, up, ground),
+        "active_frames": int(solution.active.sum()),
+        "converged_frames": int((solution.converged & solution.active).sum()),
+    }
+    return Retargeted(solution.motion, report)
+
+
+def _lowest(sk: Skeleton, motion: Motion, plants, up: int, ground: float):
+    from .kinematics import motion_fk
+
+    bones = sorted({sk.bone(p.effector) for p in plants})
+    if not bones:
+        return None
+    return float((motion_fk(sk, motion).end[:, bones, up] * sk.metres_per_unit).min() - ground)
+
+
+def _plant_end(sk: Skeleton, motion: Motion, contact) -> np.ndarray:
+    """(K, 3) [m] end of a contact's effector on its full-weight frames."""
+    from .kinematics import forward_kinematics
+
+    full = np.asarray(contact.weights()) >= 1.0 - 1e-12
+    m = motion.take(np.asarray(contact.frames)[full])
+    return forward_kinematics(sk, m.root, m.angles).end[:, sk.bone(contact.effector)] * sk.metres_per_unit

@@ -275,3 +275,74 @@ def test_config_validation(tmp_path):
         with pytest.raises(ConfigError) as e:
             RetargetConfig.from_table(table, tmp_path)
         assert e.value.key == key and text in str(e.value), (table, str(e.value))
+
+
+# ------------------------------------------------------------------- contacts + IK
+from retarget.feet import FeetConfig  # noqa: E402
+from retarget.ik import ContactTargets, SolverConfig  # noqa: E402
+from retarget.transfer import Retargeted, move_contacts, retarget_clip  # noqa: E402
+
+
+def _targets(name):
+    if name == "longer legs":
+        return longer_legs(read_asf(cmu_path("02.asf")))
+    return read_asf(cmu_path(name))
+
+
+@pytest.mark.parametrize("target", ["01.asf", "03.asf", "longer legs"])
+def test_walk_retargeted_with_plants_and_a_hand_target(target, sk02, walk):
+    dst = _targets(target)
+    plain = transfer(sk02, walk, dst).motion
+    hand_m = motion_fk(dst, plain).end[:, dst.index["lhand"]] * dst.metres_per_unit
+    frames = np.arange(100, 201)
+    hand = ContactTargets("lhand", "lclavicle", frames, hand_m[frames] + [0.05, 0.08, 0.03], name="lhand")
+    solver = SolverConfig()
+    out, report = retarget_clip(sk02, walk, dst, RetargetConfig("target.asf"), FeetConfig(enabled=True), solver,
+                                contacts=[hand])
+    c = report["contacts"]
+    assert c["plants"] >= 4  # a 2.9 s walk: three steps per foot
+    # planted feet: skate below 1 cm per plant, and much less than before the IK
+    assert all(p["travel_m"] < 0.01 for p in c["foot_skate_after"]), c["foot_skate_after"]
+    assert c["foot_skate_after_m"] < 0.2 * c["foot_skate_before_m"]
+    # every contact (plants and the hand) within epsilon on its full-weight frames, checked by FK here
+    end = motion_fk(dst, out).end * dst.metres_per_unit
+    np.testing.assert_array_less(np.linalg.norm(end[frames, dst.index["lhand"]] - hand.target, axis=1),
+                                 solver.epsilon * (1 + 1e-9))
+    assert c["max_error_m"] <= solver.epsilon * (1 + 1e-9)
+    assert {e["name"] for e in c["errors"]} >= {"lhand"}
+    # planted feet do not go below the floor
+    assert c["min_foot_height_m"] >= -solver.epsilon
+    # free (swing) frames are not constrained: the toes dip at most 1 cm deeper than the source's do
+    src_end = motion_fk(sk02, walk).end * sk02.metres_per_unit
+    for name in ("ltoes", "rtoes"):
+        assert end[:, dst.index[name], 1].min() >= src_end[:, sk02.index[name], 1].min() - 0.01
+    assert c["min_foot_height_all_frames_m"] == pytest.approx(
+        min(end[:, dst.index[n], 1].min() for n in ("ltoes", "rtoes")) - c["ground_m"], abs=1e-12)
+    ratio = report["limb_length_ratio"]
+    if target == "longer legs":
+        assert ratio["left leg"] == pytest.approx(1.2) and ratio["left arm"] == pytest.approx(1.0)
+        assert report["scale"] > 1.15
+    assert isinstance(Retargeted(out, report).report, dict)
+
+
+def test_without_contacts_only_the_transfer_runs(sk02, walk_part):
+    dst = longer_legs(sk02)
+    res = retarget_clip(sk02, walk_part, dst, RetargetConfig("t.asf", scale=1.1))
+    assert isinstance(res, Retargeted) and "contacts" not in res.report
+    np.testing.assert_array_equal(res.motion.angles, transfer(sk02, walk_part, dst, scale=1.1).motion.angles)
+    assert res.report["scale"] == 1.1
+
+
+def test_move_contacts_scales_horizontally_and_keeps_floor(sk02):
+    ren = {"ltoes": "LeftToe", "lfemur": "LeftUpLeg"}
+    dst = _renamed(sk02, ren)
+    src_of = bone_map(sk02, dst, ren)
+    c = ContactTargets("ltoes", "lfemur", np.arange(3), np.array([[1.0, 0.03, 2.0], [1.0, 0.01, 2.0], [0, -0.5, 0]]),
+                       np.array([0.5, 1.0, 1.0]), "foot:ltoes#0")
+    (m,) = move_contacts([c], sk02, dst, src_of, 1.5, ground_m=0.02)
+    assert (m.effector, m.start, m.name) == ("LeftToe", "LeftUpLeg", "foot:ltoes#0")
+    np.testing.assert_array_equal(m.target, [[1.5, 0.03, 3.0], [1.5, 0.02, 3.0], [0, 0.02, 0]])
+    np.testing.assert_array_equal(m.weight, c.weight)
+    with pytest.raises(ConfigError) as e:
+        move_contacts([c], sk02, _renamed(sk02, ren), bone_map(sk02, _renamed(sk02, ren)), 1.0)
+    assert e.value.key == "retarget.map" and "'ltoes' has no bone on the target" in str(e.value)
