@@ -101,7 +101,8 @@ def test_unknown_bone_is_caught_before_any_clip(tmp_path):
     assert res.exit_code == 2 and "feet.feet" in res.output and "rtoes" in res.output
 
 
-@pytest.mark.parametrize("name", ["main", "reach_avoid", "foot_skate"])
+@pytest.mark.parametrize("name", [pytest.param("main", marks=[pytest.mark.render, pytest.mark.slow]),
+                                  "reach_avoid", "foot_skate"])
 def test_shipped_pipelines_run_on_the_sample_data(name, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     cfg = load_pipeline(ROOT / "pipelines" / f"{name}.toml")
@@ -114,9 +115,30 @@ def test_shipped_pipelines_run_on_the_sample_data(name, tmp_path, monkeypatch):
     for c in summary["clips"]:
         rep = json.loads((out / c["clip"] / "report.json").read_text())
         assert rep["summary"]["frames"] == 240
+        if name == "main":
+            assert (out / c["clip"] / "preview" / "contact_sheet.png").is_file()
         if name == "reach_avoid":
             assert rep["summary"]["rolled_back"] == 0 and rep["summary"]["penetrating_frames"] == 0
             assert rep["summary"]["max_error_m"] <= 0.001
         if name == "foot_skate":
             feet = rep["summary"]["feet"]
             assert feet["skate_after"]["total_m"] < 0.5 * feet["skate_before"]["total_m"]
+
+
+def test_retarget_onto_the_tall_skeleton(tmp_path):
+    p = tmp_path / "tall.toml"
+    p.write_text(f"""
+[input]
+clips = "{ROOT / 'data' / 'clips' / '90_01.amc'}"
+[retarget]
+skeleton = "{ROOT / 'data' / 'skeletons' / 'tall.asf'}"
+[feet]
+enabled = true
+""")
+    res = CliRunner().invoke(app, ["run", str(p), "--out", str(tmp_path / "out"), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "out" / "90_01" / "report.json").read_text())
+    assert Path(rep["skeleton"]).name == "tall.asf"
+    assert rep["summary"]["retarget"]["limb_length_ratio"]["left leg"] == pytest.approx(1.2, abs=1e-4)
+    tall = read_asf(ROOT / "data" / "skeletons" / "tall.asf")
+    assert read_amc(tmp_path / "out" / "90_01" / "90_01.amc", tall).n_frames == 240

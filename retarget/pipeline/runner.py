@@ -315,7 +315,9 @@ def run_job(job: Job, out, workers: int | None = None, scheduler: str | None = N
     out.mkdir(parents=True, exist_ok=True)
     _remove_temporaries(out)
     workers = workers or os.cpu_count() or 1
-    tasks = job.tasks
+    # Largest clips first (file size ~ frames): the last task to finish is then a small
+    # one, so workers idle less at the end. Outputs do not depend on the order.
+    tasks = sorted(job.tasks, key=lambda t: (-_size(t.amc), t.name))
     if scheduler:
         stream = _stream_dask(tasks, job.config, str(out), resume, scheduler)
     else:
@@ -332,6 +334,13 @@ def run_job(job: Job, out, workers: int | None = None, scheduler: str | None = N
     if report_html is not None and hasattr(report_html, "write_index"):
         report_html.write_index(out)
     return JobResult(str(out), tuple(results), seconds)
+
+
+def _size(path: str) -> int:
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
 
 
 def write_summary(out: Path, job: Job, results: Iterable[dict], seconds: float, workers=None, scheduler=None):

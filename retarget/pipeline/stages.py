@@ -236,10 +236,11 @@ def render(result: Result, cfg: PipelineConfig, clip_dir: Path) -> list[Path]:
         shutil.rmtree(preview)  # a rerun must not leave frames of an older configuration
     tg = result.targets
     ck = result.checked
+    mod.configure_backend()  # PYOPENGL_PLATFORM: the user's choice, else the default (before pyrender loads)
     paths = mod.render_preview(
         tg.loaded.skeleton, ck.motion, preview, every=cfg.render.every, size=tuple(cfg.render.size),
         video=cfg.render.video, obstacles=tg.obstacles, contacts=tg.contacts, status=ck.status,
-        feet=tg.plants, compare=tg.loaded.motion,
+        feet=tg.plants, compare=tg.loaded.motion, epsilon=cfg.solver.epsilon,
     )
     return [Path(p) for p in paths]
 
