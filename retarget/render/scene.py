@@ -338,9 +338,13 @@ class PreviewScene:
         rgba, depth = offscreen_renderer(*self.size).render(self.dynamic, flags=self._pr.RenderFlags.RGBA)
         # Over a (0,0,0,0) clear colour the multisample resolve gives premultiplied colour;
         # only pixels the moving layer touches are blended.
-        covered = rgba[..., 3] > 0
-        covered &= ~_behind(depth, bg_depth, covered)
         out = bg.copy()
+        covered = rgba[..., 3] > 0
+        rows, cols = np.flatnonzero(covered.any(axis=1)), np.flatnonzero(covered.any(axis=0))
+        if len(rows) == 0:
+            return out
+        box = np.s_[max(rows[0] - 1, 0):rows[-1] + 2, max(cols[0] - 1, 0):cols[-1] + 2]
+        covered[box] &= ~_behind(depth[box], bg_depth[box], covered[box])
         a = rgba[covered, 3:4].astype(np.float32) / 255.0
         blended = out[covered].astype(np.float32) * (1.0 - a) + rgba[covered, :3]
         out[covered] = np.clip(blended + 0.5, 0, 255).astype(np.uint8)
