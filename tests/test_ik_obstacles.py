@@ -6,6 +6,7 @@ import pytest
 from retarget.acclaim import read_amc
 from retarget.ik import ContactTargets, SolverConfig, active_clearance, solve
 from retarget.ik.tasks import bone_clearances
+from retarget.obstacles import BONE_RADIUS_M
 from retarget.kinematics import forward_kinematics
 from retarget.stability import StabilityConfig, check
 from conftest import cmu_path
@@ -40,8 +41,9 @@ def case(sk02):
 
 def test_bone_mode_keeps_clearance_where_seed_mode_penetrates(sk02, case):
     motion, frames, ct, elbow = case
-    seed = Sphere(elbow, 0.03, repulsion="seed")
-    bone = Sphere(elbow, 0.03, repulsion="bone")
+    # Bones are capsules of BONE_RADIUS_M (0.03 m), so a small ball is enough to be in the way.
+    seed = Sphere(elbow, 0.008, repulsion="seed")
+    bone = Sphere(elbow, 0.008, repulsion="bone")
     assert (active_clearance(sk02, motion, ct, [bone])[frames] > 0).all()  # the input is clear
     s = solve(sk02, motion, ct, SolverConfig(), [seed])
     b = solve(sk02, motion, ct, SolverConfig(), [bone])
@@ -55,7 +57,7 @@ def test_bone_mode_keeps_clearance_where_seed_mode_penetrates(sk02, case):
 
 def test_penetrating_frames_roll_back(sk02, case):
     motion, frames, ct, elbow = case
-    seed = Sphere(elbow, 0.03, repulsion="seed")
+    seed = Sphere(elbow, 0.008, repulsion="seed")
     s = solve(sk02, motion, ct, SolverConfig(epsilon=0.05), [seed])
     pen = frames[s.min_clearance_m[frames] < 0]
     assert len(pen)
@@ -72,6 +74,6 @@ def test_clearance_samples_along_the_whole_bone(sk02, walk):
     mid = (p.start[0, h] + p.end[0, h]) / 2 * sk02.metres_per_unit
     ball = Sphere(mid, 0.02)
     c = bone_clearances(sk02, walk.take([0]), [h], [ball])
-    assert c[0, 0] < -0.019
+    assert c[0, 0] < -0.019 - BONE_RADIUS_M
     ends = np.array([p.start[0, h], p.end[0, h]]) * sk02.metres_per_unit
     assert (ball.clearance(ends)[0] > 0.05).all()

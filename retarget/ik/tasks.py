@@ -17,13 +17,13 @@ from typing import NamedTuple
 import numpy as np
 
 from ..kinematics import forward_kinematics
+from ..obstacles.base import BONE_RADIUS_M
 from ..skeleton import Skeleton
 from .chains import Problem
 
 #: samples per bone segment, both ends included
 SAMPLES_PER_BONE = 9
-#: [m] bones are treated as line segments (no thickness)
-BONE_RADIUS_M = 0.0
+# Bones are capsules of radius BONE_RADIUS_M, the one radius the obstacle reports use too.
 
 
 class Closest(NamedTuple):
