@@ -216,3 +216,21 @@ def test_library_run_job(clips, tmp_path):
     result = run_job(job, tmp_path / "o", workers=1, progress=Quiet)
     assert result.exit_code == 0 and lines == [("02_03", "ok")]
     assert read_asf(cmu_path("02.asf")).n_bones == 31
+
+
+def test_progress_bar_and_plain_lines(capsys):
+    from retarget.pipeline.runner import PlainProgress, RichProgress, make_progress
+
+    assert isinstance(make_progress(2, tty=True), RichProgress)
+    assert isinstance(make_progress(2, tty=False), PlainProgress)
+    rows = [{"clip": "a", "status": "ok", "frames": 10, "timings": {"total": 0.5}},
+            {"clip": "b", "status": "failed", "reason": "b.amc:3: bad", "frames": 0}]
+    with make_progress(2, tty=True) as bar:
+        for r in rows:
+            bar.update(r)
+    assert bar.bar.tasks[0].completed == 2 and bar.frames == 10
+    with make_progress(2, tty=False) as bar:
+        for r in rows:
+            bar.update(r)
+    err = capsys.readouterr().err
+    assert "[1/2] a ok 10 frames 0.5 s" in err and "[2/2] b failed: b.amc:3: bad" in err
