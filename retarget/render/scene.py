@@ -15,13 +15,15 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from ..kinematics import motion_fk
+from ..obstacles.base import BONE_RADIUS_M
 from ..skeleton import Motion, Skeleton
 from . import geometry
 from .backend import offscreen_renderer, pyrender_module
 
-BONE_RADIUS_M = 0.02
-JOINT_RADIUS_M = 0.028
-TARGET_RADIUS_M = 0.035
+# Bones are drawn as the very capsules the obstacle clearance uses, so what touches in
+# a preview is what the report calls contact.
+JOINT_RADIUS_M = BONE_RADIUS_M
+TARGET_RADIUS_M = 0.05  # larger than a bone, so a reached target shows around the hand
 PLANT_RADIUS_M = 0.07
 
 # Colours (linear RGB floats in [0, 1]).
