@@ -268,3 +268,14 @@ def test_written_file_is_atomic_and_complete(tmp_path, sk02, walk):
 
 def test_cmu_folder_is_present():
     assert (CMU / "02.asf").exists()
+
+
+def test_written_files_get_the_usual_permissions(tmp_path, sk02, walk):
+    import os
+    import stat
+
+    out = tmp_path / "w.amc"
+    write_amc(walk.take([0]), sk02, out)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask
