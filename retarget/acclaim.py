@@ -568,7 +568,8 @@ def format_amc(motion: Motion, sk: Skeleton) -> str:
         cols.append(np.stack(c, axis=1))
         names.append(sk.names[j])
     out = list(motion.header) + [":FULLY-SPECIFIED", ":DEGREES" if motion.angle_unit == "deg" else ":RADIANS"]
-    txt = [[" ".join([nm] + [_fmt(v) for v in row]) for row in col.tolist()] for nm, col in zip(names, cols)]
+    # repr is the shortest text that reads back as the same float64; map keeps it in C.
+    txt = [[nm + " " + " ".join(map(repr, row)) for row in col.tolist()] for nm, col in zip(names, cols)]
     for t in range(T):
         out.append(str(motion.first_frame + t))
         out.extend(col[t] for col in txt)
