@@ -154,6 +154,17 @@ def write_plots(clip_dir: Path, report: dict) -> list[Path]:
     return written
 
 
+def _current_plots(clip_dir: Path, report: dict) -> list[Path]:
+    """The clip's plots: the ones its worker wrote when they are newer than its
+    report.json (the batch runner draws them in parallel, per clip), else drawn now."""
+    plots = Path(clip_dir) / PLOTS_DIR
+    made = [p for p in (plots / ERROR_PLOT, plots / CLEARANCE_PLOT) if p.is_file()]
+    report_time = (Path(clip_dir) / "report.json").stat().st_mtime
+    if made and all(p.stat().st_mtime >= report_time for p in made):
+        return made
+    return write_plots(clip_dir, report)
+
+
 def _href(*parts: str) -> str:
     return "/".join(quote(p) for p in parts)
 
@@ -182,7 +193,7 @@ def write_index(out_dir: Path) -> Path:
             report = _read_json(clip_dir / "report.json")
             if not isinstance(report, dict):
                 raise ParseError(clip_dir / "report.json", None, "expected a JSON object")
-        plots = write_plots(clip_dir, report) if report is not None else []
+        plots = _current_plots(clip_dir, report) if report is not None else []
         entries.append((entry, str(name), clip_dir, report, plots))
     page = _page(summary, entries, out_dir)
     path = out_dir / INDEX_NAME

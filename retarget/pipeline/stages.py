@@ -59,6 +59,7 @@ class Loaded:
     skeleton_path: str
     retarget: dict = field(default_factory=dict)
     seconds: float = 0.0
+    plants: tuple | None = None  # with [retarget] + [feet]: plants found on the source, moved to the target
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,15 +133,28 @@ def load(task: ClipTask, cfg: PipelineConfig) -> Loaded:
     t0 = time.perf_counter()
     sk = read_skeleton(task.asf, cfg)
     motion = read_amc(task.amc, sk, fps=cfg.input.fps)
-    out_sk, out_motion, info, used = sk, motion, {}, task.asf
+    out_sk, out_motion, info, used, plants = sk, motion, {}, task.asf, None
     if cfg.retarget is not None:
         transfer = importlib.import_module("retarget.transfer")
         used = str(cfg.retarget.skeleton)
         out_sk = read_skeleton(used, cfg, override=False)
-        moved = transfer.transfer(sk, motion, out_sk, names=cfg.retarget.map, scale=cfg.retarget.scale)
+        feet_on = cfg.feet is not None and getattr(cfg.feet, "enabled", False)
+        ground, up, source_plants = 0.0, 1, []
+        if feet_on:
+            # Plants are a property of the performance: detect them on the clip as
+            # captured, then move them onto the target (scaled, on its floor).
+            feet = importlib.import_module("retarget.feet")
+            up = cfg.feet.up
+            _, ground, _ = feet.detect_plants(sk, motion, cfg.feet)
+            source_plants = feet.foot_contacts(sk, motion, cfg.feet)
+        moved = transfer.transfer(sk, motion, out_sk, names=cfg.retarget.map, scale=cfg.retarget.scale,
+                                  ground_m=ground, up_axis=up)
         out_motion = moved.motion
         info = transfer.transfer_report(sk, out_sk, moved, cfg.retarget.map)
-    return Loaded(task, out_sk, out_motion, sk, motion, used, info, time.perf_counter() - t0)
+        if feet_on:
+            plants = tuple(transfer.move_contacts(source_plants, sk, out_sk, moved.source_of, moved.scale, ground, up))
+            info["foot_skate_source_m"] = feet.foot_skate(sk, motion, source_plants, up_axis=cfg.feet.up_axis)["total_m"]
+    return Loaded(task, out_sk, out_motion, sk, motion, used, info, time.perf_counter() - t0, plants)
 
 
 # ------------------------------------------------------------------- targets
@@ -165,7 +179,9 @@ def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
         contacts = tuple(mod.contacts_from_config(cfg.contact_tables(), loaded.skeleton, loaded.motion,
                                                   Path(cfg.base_dir), clip=loaded.task.name))
     plants = ()
-    if cfg.feet is not None and getattr(cfg.feet, "enabled", False):
+    if loaded.plants is not None:
+        plants = loaded.plants
+    elif cfg.feet is not None and getattr(cfg.feet, "enabled", False):
         feet = importlib.import_module("retarget.feet")
         plants = tuple(feet.foot_contacts(loaded.skeleton, loaded.motion, cfg.feet))
     return Targets(loaded, contacts, plants, _obstacles(cfg), time.perf_counter() - t0)
@@ -294,7 +310,13 @@ def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | 
     atomic_write_text(amc, format_amc(result.motion, result.targets.loaded.skeleton))
     rep = report(result, seconds)
     atomic_write_bytes(inside(clip_dir, clip_dir / "report.json"), report_bytes(rep))
+    plots = []
+    report_html = optional_module("retarget.report_html")
+    if report_html is not None:
+        # Per-clip plots for OUT/index.html are drawn here, in the clip's worker, so the
+        # index at the end of the job only assembles the page.
+        plots = [str(p.relative_to(clip_dir)) for p in report_html.write_plots(clip_dir, rep)]
     resolved = resolved_dict(cfg, task.amc, task.asf, relative_to=clip_dir.resolve())
     atomic_write_text(inside(clip_dir, clip_dir / "pipeline.toml"),
                       "# the resolved configuration that produced this clip (retarget run)\n" + dumps_toml(resolved))
-    return [amc.name, "report.json", "pipeline.toml"]
+    return [amc.name, "report.json", "pipeline.toml"] + plots
