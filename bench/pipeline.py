@@ -7,7 +7,12 @@ the time includes starting the worker processes. Prints clips/s and frames/s for
 and 2 local workers and their ratio (goal: 2 workers >= 1.8x one), plus a check that
 both runs wrote the same bytes.
 
-    python bench/pipeline.py [--clips ../shared/data/cmu] [--workers 1,2]
+    python bench/pipeline.py [--clips ../shared/data/cmu] [--workers 1,2] [--repeat 1,4]
+
+``--repeat N`` also times a folder holding every clip N times (symlinks under other
+names): on a job of a few seconds the fixed costs -- starting the spawn workers and
+their imports (~0.3-0.5 s), the serial index page -- weigh on the ratio, and a bigger
+job shows the steady-state scaling.
 """
 
 from __future__ import annotations
@@ -65,30 +70,47 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", type=Path, default=ROOT.parent / "shared" / "data" / "cmu")
     ap.add_argument("--workers", default="1,2", help="worker counts to time, e.g. 1,2")
+    ap.add_argument("--repeat", default="1,4", help="folder copies to time, e.g. 1,4 (1 = the folder as it is)")
     args = ap.parse_args()
     counts = [int(w) for w in args.workers.split(",")]
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        job_file = tmp / "reach.toml"
-        job_file.write_text(PIPELINE.format(clips=args.clips.resolve()))
-        job = prepare(job_file)
-        print(f"{len(job.tasks)} clips from {args.clips} (os.cpu_count() = {os.cpu_count()})")
-        rates, outs = {}, {}
-        for w in counts:
-            out = tmp / f"out{w}"
-            t0 = time.perf_counter()
-            res = run_job(job, out, workers=w, resume=False, progress=Quiet)
-            dt = time.perf_counter() - t0
-            frames = sum(c["frames"] for c in res.clips)
-            ok = sum(c["status"] == "ok" for c in res.clips)
-            rates[w] = frames / dt
-            outs[w] = amc_bytes(out)
-            print(f"workers={w}: {dt:6.2f} s  {len(res.clips) / dt:5.2f} clips/s  {frames / dt:8.0f} frames/s  "
-                  f"({ok}/{len(res.clips)} ok, {frames} frames)")
-        base = counts[0]
-        for w in counts[1:]:
-            print(f"speed-up {w} workers / {base}: {rates[w] / rates[base]:.2f}x (goal for 2: >= 1.8x)")
-            print(f"same AMC bytes as {base} worker(s): {outs[w] == outs[base]}")
+    for n in [int(r) for r in args.repeat.split(",")]:
+        with tempfile.TemporaryDirectory() as tmp:
+            time_folder(Path(tmp), args.clips.resolve(), n, counts)
+
+
+def time_folder(tmp: Path, clips: Path, repeat: int, counts) -> None:
+    if repeat > 1:
+        folder = tmp / "clips"
+        folder.mkdir()
+        for asf in clips.glob("*.asf"):
+            for k in range(repeat):
+                (folder / f"{int(asf.stem) + 100 * k:02d}.asf").symlink_to(asf)
+        for amc in clips.glob("*.amc"):
+            subject, trial = amc.stem.split("_")
+            for k in range(repeat):
+                (folder / f"{int(subject) + 100 * k:02d}_{trial}.amc").symlink_to(amc)
+        clips = folder
+    job_file = tmp / "reach.toml"
+    job_file.write_text(PIPELINE.format(clips=clips))
+    job = prepare(job_file)
+    what = "the folder as it is" if repeat == 1 else f"every clip {repeat} times"
+    print(f"{len(job.tasks)} clips ({what}) from {clips} (os.cpu_count() = {os.cpu_count()})")
+    rates, outs = {}, {}
+    for w in counts:
+        out = tmp / f"out{w}"
+        t0 = time.perf_counter()
+        res = run_job(job, out, workers=w, resume=False, progress=Quiet)
+        dt = time.perf_counter() - t0
+        frames = sum(c["frames"] for c in res.clips)
+        ok = sum(c["status"] == "ok" for c in res.clips)
+        rates[w] = frames / dt
+        outs[w] = amc_bytes(out)
+        print(f"workers={w}: {dt:6.2f} s  {len(res.clips) / dt:5.2f} clips/s  {frames / dt:8.0f} frames/s  "
+              f"({ok}/{len(res.clips)} ok, {frames} frames)")
+    base = counts[0]
+    for w in counts[1:]:
+        print(f"speed-up {w} workers / {base}: {rates[w] / rates[base]:.2f}x (goal for 2: >= 1.8x)")
+        print(f"same AMC bytes as {base} worker(s): {outs[w] == outs[base]}")
 
 
 if __name__ == "__main__":
