@@ -18,6 +18,8 @@ ends. ``blend_frames = 0`` switches hard. Ramps are clipped to the clip.
 
 from __future__ import annotations
 
+import fnmatch
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +28,7 @@ import numpy as np
 from .errors import ConfigError, SkeletonError, choices_text
 from .ik import ContactTargets
 
-CONTACT_KEYS = ("effector", "start", "frames", "target", "target_file", "pin", "blend_frames", "name")
+CONTACT_KEYS = ("effector", "start", "frames", "target", "target_file", "pin", "blend_frames", "name", "clips")
 TARGET_KINDS = ("target", "target_file", "pin")
 DEFAULT_BLEND_FRAMES = 5
 
@@ -41,6 +43,8 @@ class ContactSpec:
     target : (3,) float [m] for kind "target"
     file_frames, file_targets, file_lines : (K,) int, (K, 3) float [m], (K,) int 1-based
         line numbers, for kind "target_file"
+    clips : clip-name patterns (fnmatch, e.g. "90_02" or "02_*") the contact applies to,
+        or None for every clip of the job
     """
 
     index: int
@@ -55,6 +59,11 @@ class ContactSpec:
     file_frames: np.ndarray | None = None
     file_targets: np.ndarray | None = None
     file_lines: np.ndarray | None = None
+    clips: tuple | None = None
+
+    def applies_to(self, clip: str) -> bool:
+        """Whether this contact is meant for the clip named ``clip`` (its AMC base name)."""
+        return self.clips is None or not clip or any(fnmatch.fnmatchcase(clip, p) for p in self.clips)
 
     @property
     def key(self) -> str:
@@ -183,8 +192,15 @@ def _validate_one(table, i: int, sk, base_dir: Path) -> ContactSpec:
         raise ConfigError(key, f"needs exactly one of target, target_file, pin = true; got {got}",
                           choices=TARGET_KINDS)
     kind = given[0]
+    clips = table.get("clips")
+    if clips is not None:
+        if (not isinstance(clips, (list, tuple)) or not clips
+                or not all(isinstance(c, str) and c for c in clips)):
+            raise ConfigError(f"{key}.clips", f"must be a list of clip names or patterns (e.g. [\"90_02\", "
+                              f"\"02_*\"]), got {clips!r}", value=clips)
+        clips = tuple(clips)
     common = dict(index=i, effector=effector, start=start, window=window, kind=kind, blend_frames=int(blend),
-                  name=name)
+                  name=name, clips=clips)
     if kind == "target":
         t = table["target"]
         if not isinstance(t, (list, tuple)) or len(t) != 3 or not all(_is_number(v) for v in t):
@@ -265,6 +281,8 @@ def resolve_contacts(specs, sk, motion, clip: str = "") -> list[ContactTargets]:
     where = f"clip {clip} " if clip else "the clip "
     out = []
     for s in specs:
+        if not s.applies_to(clip):
+            continue
         if s.window is not None and s.window[1] >= T:
             raise ConfigError(f"{s.key}.frames", f"window [{s.window[0]}, {s.window[1]}] is outside {where}"
                               f"({T} frames: 0..{T - 1})", value=list(s.window))

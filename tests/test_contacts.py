@@ -172,3 +172,22 @@ def test_sample_target_file_loads(sk02):
         pytest.skip("sample data not generated")
     frames, targets, _ = read_target_file(path, "contacts[0].target_file")
     assert len(frames) > 10 and np.all(np.diff(frames) == 1) and np.all(np.isfinite(targets))
+
+
+def test_clips_key_limits_a_contact_to_matching_clips(sk02, walk):
+    tables = [{"effector": "lhand", "start": "lclavicle", "target": [0.3, 1.2, 0.5], "clips": ["02_0*"]},
+              {"effector": "rhand", "start": "rclavicle", "target": [0.3, 1.2, 0.5], "clips": ["90_02"]},
+              {"effector": "lfoot", "start": "lfemur", "target": [0.0, 0.0, 0.0]}]
+    got = contacts_from_config(tables, sk02, walk, ".", clip="02_01")
+    assert [c.effector for c in got] == ["lhand", "lfoot"]
+    got = contacts_from_config(tables, sk02, walk, ".", clip="90_02")
+    assert [c.effector for c in got] == ["rhand", "lfoot"]
+    # Windows of contacts meant for other clips are not checked against this clip.
+    long = [{"effector": "lhand", "start": "lclavicle", "target": [0, 1, 0], "frames": [0, 5000], "clips": ["x"]}]
+    assert contacts_from_config(long, sk02, walk, ".", clip="02_01") == []
+
+
+@pytest.mark.parametrize("clips", [[], "02_01", [""], [1]])
+def test_clips_key_must_be_a_list_of_names(clips):
+    e = _err([{"effector": "lhand", "start": "lclavicle", "target": [0, 0, 0], "clips": clips}])
+    assert e.key == "contacts[0].clips" and "list of clip names or patterns" in str(e)
