@@ -110,23 +110,33 @@ def make_walk(sk: Skeleton, frames: int = 240, speed: float = 1.0, period: float
     a = sk.length[sk.bone("lfemur")] * M_PER_UNIT
     b = sk.length[sk.bone("ltibia")] * M_PER_UNIT
     ankle_h = -sk.direction[sk.bone("lfoot"), 1] * sk.length[sk.bone("lfoot")] * M_PER_UNIT + 0.01
-    hip_h = ankle_h + 0.93 * (a + b) * np.cos(np.arcsin(0.5 * speed * period * 0.6 / (0.97 * (a + b))))
-    root_y = hip_h + 0.05 - 0.015 * np.cos(4 * np.pi * t / period)
-    root[:, 1] = root_y / M_PER_UNIT
-    root[:, 2] = speed * t / M_PER_UNIT
     stride = speed * period
     duty = 0.6
+    hip_z = speed * t
+    ankles, stance = {}, {}
     for side, phase0 in (("l", 0.0), ("r", 0.5)):
         u = (t / period + phase0) % 1.0  # 0..duty stance, duty..1 swing
         cycle = np.floor(t / period + phase0)
-        hip = np.stack([np.full(frames, 0.0), root_y - 0.05, speed * t], axis=1)
-        # Stance: the foot stays near where it landed (centre under the hip at mid-stance).
+        # Stance: the foot stays near where it landed (centre under the hip at mid-stance),
+        # but for a deliberate slip; swing: an eased arc to the next landing.
         land_z = (cycle - phase0) * stride + 0.5 * duty * stride
         z = np.where(u < duty, land_z + slip * (u / duty - 0.5),
                      land_z + 0.5 * slip + (stride - slip) * (0.5 - 0.5 * np.cos(np.pi * (u - duty) / (1 - duty))))
         y = np.where(u < duty, ankle_h, ankle_h + 0.08 * np.sin(np.pi * (u - duty) / (1 - duty)))
-        ankle = np.stack([np.zeros(frames), y, z], axis=1)
-        fr, kn = _leg_angles(hip, ankle, a, b)
+        ankles[side] = np.stack([np.zeros(frames), y, z], axis=1)
+        stance[side] = u < duty
+    # The hip vaults over the stance leg(s) like an inverted pendulum, knee nearly straight.
+    reach = 0.97 * (a + b)
+    lift = [np.where(stance[s_], np.sqrt(np.maximum(reach ** 2 - (hip_z - ankles[s_][:, 2]) ** 2, 0.0)), np.inf)
+            for s_ in "lr"]
+    hip_y = ankle_h + np.minimum(*lift)
+    hip_y = np.convolve(np.pad(hip_y, 6, mode="edge"), np.ones(13) / 13, mode="valid")  # soften the hand-over
+    root_y = hip_y + 0.05
+    root[:, 1] = root_y / M_PER_UNIT
+    root[:, 2] = hip_z / M_PER_UNIT
+    hip = np.stack([np.zeros(frames), hip_y, hip_z], axis=1)
+    for side, phase0 in (("l", 0.0), ("r", 0.5)):
+        fr, kn = _leg_angles(hip, ankles[side], a, b)
         ang[:, sk.bone(side + "femur"), 0] = fr
         ang[:, sk.bone(side + "tibia"), 0] = kn
         ang[:, sk.bone(side + "foot"), 0] = -(fr + kn)
