@@ -30,6 +30,7 @@ PLANT_RADIUS_M = 0.07
 BACKGROUND = (0.96, 0.96, 0.95)
 BONE = (0.30, 0.50, 0.85)  # the motion
 COMPARE_BONE = (0.95, 0.55, 0.15)  # the compare motion
+COMPARE_THICKNESS = 0.6  # compare bones' radius relative to the motion's
 ROLLED_BACK = (0.90, 0.08, 0.08)  # bones of a rolled-back frame, and the frame border
 REACHED = (0.10, 0.75, 0.20)
 MISSED = (0.90, 0.10, 0.10)
@@ -55,21 +56,22 @@ class SkeletonTrack(NamedTuple):
     joints: np.ndarray
 
 
-def skeleton_track(sk: Skeleton, motion: Motion) -> SkeletonTrack:
+def skeleton_track(sk: Skeleton, motion: Motion, thickness: float = 1.0) -> SkeletonTrack:
     """FK of a whole motion turned into bone and joint instance poses [m].
 
     A bone is drawn as a cylinder of BONE_RADIUS_M between its joints plus a sphere of
-    JOINT_RADIUS_M at each joint, which together make its capsule.
+    JOINT_RADIUS_M at each joint, which together make its capsule; ``thickness`` scales
+    both radii.
     """
     pose = motion_fk(sk, motion)
     m = sk.metres_per_unit
     bones = np.flatnonzero(sk.length * m > 1e-6)
     start, end = pose.start[:, bones] * m, pose.end[:, bones] * m
     bone_poses = geometry.segment_transforms(start, end, np.ones(len(bones)))
-    bone_poses[..., :3, :2] *= BONE_RADIUS_M
+    bone_poses[..., :3, :2] *= BONE_RADIUS_M * thickness
     joints = pose.end * m
     joint_poses = geometry.translations(joints)
-    joint_poses[..., [0, 1, 2], [0, 1, 2]] = JOINT_RADIUS_M
+    joint_poses[..., [0, 1, 2], [0, 1, 2]] = JOINT_RADIUS_M * thickness
     return SkeletonTrack(bone_poses, joint_poses, joints)
 
 
@@ -250,7 +252,9 @@ class PreviewScene:
                 raise ValueError(
                     f"compare: the motions differ in length ({motion.n_frames} and {compare.n_frames} frames)"
                 )
-            tracks.append((skeleton_track(sk, compare), COMPARE_BONE))
+            # Thinner, so it hides inside the motion where the two agree and shows
+            # only where they differ (a same-size copy z-fights over the motion).
+            tracks.append((skeleton_track(sk, compare, COMPARE_THICKNESS), COMPARE_BONE))
 
         # The floor lies just under the lowest joint of any frame.
         joints_all = np.concatenate([t.joints.reshape(-1, 3) for t, _ in tracks])
