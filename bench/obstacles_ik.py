@@ -5,7 +5,10 @@ median elbow position), so many frames must bend around it. Prints, for the "see
 (goal offset) and "bone" (null-space push of the bone) modes: stable fraction,
 penetrating frames of the raw solution and of the checked output, frames/s.
 
-    python bench/obstacles_ik.py [--radius 0.06] [--threshold 0.05]
+    python bench/obstacles_ik.py [--radius 0.03] [--threshold 0.05]
+
+The ball radius adds to the bones' own capsule radius (retarget.obstacles.BONE_RADIUS_M,
+0.03 m): the default 0.03 m ball keeps 6 cm between its centre and a bone axis.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from retarget.stability import StabilityConfig, check  # noqa: E402
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--radius", type=float, default=0.06)
+    ap.add_argument("--radius", type=float, default=0.03)
     ap.add_argument("--threshold", type=float, default=0.05)
     args = ap.parse_args()
     sk = read_asf(CMU / "02.asf")
