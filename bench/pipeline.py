@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from retarget.pipeline import prepare, run_job
+from retarget.pipeline.runner import NoProgress
 
 ROOT = Path(__file__).resolve().parents[1]
 PIPELINE = """
@@ -46,20 +47,6 @@ enabled = true
 [render]
 enabled = false
 """
-
-
-class Quiet:
-    def __init__(self, total):
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
-
-    def update(self, s):
-        pass
 
 
 def amc_bytes(out: Path) -> dict:
@@ -99,7 +86,7 @@ def time_folder(tmp: Path, clips: Path, repeat: int, counts) -> None:
     for w in counts:
         out = tmp / f"out{w}"
         t0 = time.perf_counter()
-        res = run_job(job, out, workers=w, resume=False, progress=Quiet)
+        res = run_job(job, out, workers=w, resume=False, progress=NoProgress)
         dt = time.perf_counter() - t0
         frames = sum(c["frames"] for c in res.clips)
         ok = sum(c["status"] == "ok" for c in res.clips)

@@ -7,33 +7,20 @@ import json
 import pytest
 
 from retarget.pipeline import prepare, run_job
+from retarget.pipeline.runner import NoProgress
 from tests.test_runner import make_clips, outputs, pipeline
 
 distributed = pytest.importorskip("distributed")
-
-
-class Quiet:
-    def __init__(self, total):
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
-
-    def update(self, s):
-        pass
 
 
 @pytest.mark.slow
 def test_dask_local_cluster_matches_local(tmp_path):
     make_clips(tmp_path)
     job = prepare(pipeline(tmp_path, "[feet]\nenabled = true\n"))  # the solver runs on the workers too
-    local = run_job(job, tmp_path / "local", workers=1, progress=Quiet)
+    local = run_job(job, tmp_path / "local", workers=1, progress=NoProgress)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        remote = run_job(job, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=Quiet)
+        remote = run_job(job, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=NoProgress)
     assert local.exit_code == remote.exit_code == 1
     assert outputs(tmp_path / "dask") == outputs(tmp_path / "local")
     summary = json.loads((tmp_path / "dask" / "summary.json").read_text())
@@ -50,4 +37,4 @@ def test_unreachable_scheduler_is_a_usage_error(tmp_path, monkeypatch):
     make_clips(tmp_path)
     job = prepare(pipeline(tmp_path))
     with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
-        run_job(job, tmp_path / "o", scheduler="tcp://127.0.0.1:1", progress=Quiet)
+        run_job(job, tmp_path / "o", scheduler="tcp://127.0.0.1:1", progress=NoProgress)

@@ -264,6 +264,13 @@ class PlainProgress:
         print(f"[{self.n}/{self.total}] {s['clip']} {tail}", file=self.stream, flush=True)
 
 
+class NoProgress(PlainProgress):
+    """Reports nothing: for library use and benchmarks (``run_job(..., progress=NoProgress)``)."""
+
+    def update(self, s: dict) -> None:
+        self.n += 1
+
+
 class RichProgress:
     """A rich progress bar on a terminal: clips done, frames/s, ETA."""
 
@@ -357,4 +364,4 @@ def write_summary(out: Path, job: Job, results: Iterable[dict], seconds: float, 
 
 
 __all__ = ["Job", "JobResult", "ClipTask", "MARKER", "discover_clips", "prepare", "run_clip", "run_job",
-           "PlainProgress", "RichProgress", "make_progress"]
+           "NoProgress", "PlainProgress", "RichProgress", "make_progress"]

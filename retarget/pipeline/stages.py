@@ -90,8 +90,8 @@ class Solved:
 
 @dataclass(frozen=True, eq=False)
 class Result:
-    """The final, checked clip: ``checked`` is a retarget.stability.Checked (or the
-    all-free record when there was nothing to solve); ``feet`` holds foot-skate figures."""
+    """The final, checked clip: ``checked`` is a retarget.stability.Checked (all frames
+    "free" when there was nothing to solve); ``feet`` holds foot-skate figures."""
 
     targets: Targets
     checked: object
@@ -101,20 +101,6 @@ class Result:
     @property
     def motion(self) -> Motion:
         return self.checked.motion
-
-
-@dataclass(frozen=True, eq=False)
-class FreeChecked:
-    """The check record of a clip the solver had nothing to do on: every frame free,
-    the motion is the input exactly. Same fields as retarget.stability.Checked."""
-
-    motion: Motion
-    status: np.ndarray
-    reason: np.ndarray
-    error_m: np.ndarray
-    iterations: np.ndarray
-    min_clearance_m: np.ndarray
-    limit_violations: int
 
 
 # ------------------------------------------------------------------- load
@@ -218,14 +204,15 @@ def check(solved: Solved, cfg: PipelineConfig) -> Result:
     tg = solved.targets
     loaded = tg.loaded
     T = loaded.motion.n_frames
+    stability = importlib.import_module("retarget.stability")
     if solved.solution is None:
-        checked = FreeChecked(
+        # Nothing was solved: every frame is free and the motion is the input exactly.
+        checked = stability.Checked(
             motion=loaded.motion, status=np.full(T, "free", dtype="<U11"), reason=np.full(T, "", dtype="<U1"),
             error_m=np.zeros(T), iterations=np.zeros(T, np.int64), min_clearance_m=np.full(T, np.inf),
             limit_violations=0,
         )
     else:
-        stability = importlib.import_module("retarget.stability")
         checked = stability.check(loaded.skeleton, loaded.motion, solved.solution, list(tg.all_contacts),
                                   cfg.solver, cfg.stability, obstacles=tg.obstacles)
         final = _keep_exact(checked.motion, loaded.motion)
