@@ -102,14 +102,22 @@ def _leg_angles(hip, ankle, a, b):
     return -phi, knee  # rx > 0 swings a downward bone backward (-Z)
 
 
-def make_walk(sk: Skeleton, frames: int = 240, speed: float = 1.0, period: float = 1.0, slip: float = 0.03) -> Motion:
-    t = np.arange(frames) / FPS
-    J = sk.n_bones
-    ang = np.zeros((frames, J, 3))
-    root = np.zeros((frames, 3))
+def _blank(sk: Skeleton, frames: int):
+    """Frame times [s], zero angles (T, J, 3) and zero root (T, 3)."""
+    return np.arange(frames) / FPS, np.zeros((frames, sk.n_bones, 3)), np.zeros((frames, 3))
+
+
+def _leg(sk: Skeleton):
+    """Thigh and shin lengths [m] and the ankle's height [m] when the foot is flat on the floor."""
     a = sk.length[sk.bone("lfemur")] * M_PER_UNIT
     b = sk.length[sk.bone("ltibia")] * M_PER_UNIT
     ankle_h = -sk.direction[sk.bone("lfoot"), 1] * sk.length[sk.bone("lfoot")] * M_PER_UNIT + 0.01
+    return a, b, ankle_h
+
+
+def make_walk(sk: Skeleton, frames: int = 240, speed: float = 1.0, period: float = 1.0, slip: float = 0.03) -> Motion:
+    t, ang, root = _blank(sk, frames)
+    a, b, ankle_h = _leg(sk)
     stride = speed * period
     duty = 0.6
     hip_z = speed * t
@@ -151,13 +159,8 @@ def make_walk(sk: Skeleton, frames: int = 240, speed: float = 1.0, period: float
 
 
 def make_reach(sk: Skeleton, frames: int = 240) -> Motion:
-    t = np.arange(frames) / FPS
-    J = sk.n_bones
-    ang = np.zeros((frames, J, 3))
-    root = np.zeros((frames, 3))
-    a = sk.length[sk.bone("lfemur")] * M_PER_UNIT
-    b = sk.length[sk.bone("ltibia")] * M_PER_UNIT
-    ankle_h = -sk.direction[sk.bone("lfoot"), 1] * sk.length[sk.bone("lfoot")] * M_PER_UNIT + 0.01
+    t, ang, root = _blank(sk, frames)
+    a, b, ankle_h = _leg(sk)
     root[:, 1] = (ankle_h + 0.05 + 0.99 * (a + b) - 0.01 * np.sin(np.pi * t / t[-1])) / M_PER_UNIT
     # Reach: 0 at rest, 1 at full reach on frames ~100-160, back to 0.
     s = np.clip(np.minimum((t - 0.3) / 0.5, (1.9 - t) / 0.5), 0, 1)

@@ -264,18 +264,17 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
     stability = build_section(StabilityConfig, raw.get("stability", {}), "stability", path)
     render = build_section(RenderConfig, raw.get("render", {}), "render", path)
 
-    contacts = []
-    for i, t in enumerate(raw.get("contacts", [])):
-        for k in PATH_KEYS["contacts"]:
-            if k in t:
-                t[k] = _resolve(base, t[k], f"contacts[{i}].{k}", path)
-        contacts.append(t)
-    obstacles = []
-    for i, t in enumerate(raw.get("obstacles", [])):
-        for k in PATH_KEYS["obstacles"]:
-            if k in t:
-                t[k] = _resolve(base, t[k], f"obstacles[{i}].{k}", path)
-        obstacles.append(t)
+    def resolved_tables(section: str) -> list:
+        tables = []
+        for i, t in enumerate(raw.get(section, [])):
+            for k in PATH_KEYS[section]:
+                if k in t:
+                    t[k] = _resolve(base, t[k], f"{section}[{i}].{k}", path)
+            tables.append(t)
+        return tables
+
+    contacts = resolved_tables("contacts")
+    obstacles = resolved_tables("obstacles")
     if "retarget" in raw:
         for k in PATH_KEYS["retarget"]:
             if k in raw["retarget"]:
