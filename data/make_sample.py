@@ -23,7 +23,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from retarget.acclaim import format_amc, format_asf, write_amc, write_asf  # noqa: E402
+from retarget.acclaim import write_amc, write_asf  # noqa: E402
 from retarget.kinematics import motion_fk  # noqa: E402
 from retarget.skeleton import Motion, Skeleton  # noqa: E402
 

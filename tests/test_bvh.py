@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from retarget.acclaim import read_amc, read_asf
 from retarget.bvh import bvh_channels, format_bvh, joint_order, write_bvh
 from retarget.cli.main import app
 from retarget.kinematics import motion_fk
@@ -16,7 +15,7 @@ from retarget.rotations import axis_rotation
 from retarget.skeleton import Motion
 from tests.conftest import cmu_path
 
-bvh = pytest.importorskip("bvh")
+import bvh  # noqa: E402  (test extra: an independent BVH parser)
 runner = CliRunner()
 
 
@@ -123,7 +122,7 @@ def test_numbers_keep_float64_digits(sk02, walk_part):
 
 
 def test_bvhio_does_its_own_fk(tmp_path, sk02, walk_part):
-    bvhio = pytest.importorskip("bvhio")
+    import bvhio  # test extra: an independent BVH reader with its own FK
     path = tmp_path / "walk_m.bvh"
     m = walk_part.take(np.arange(0, walk_part.n_frames, 4))
     write_bvh(sk02, m, path, units="m")

@@ -167,9 +167,7 @@ def test_csv_empty_and_frames_beyond_clip(tmp_path, sk02, walk):
 def test_sample_target_file_loads(sk02):
     from conftest import ROOT
 
-    path = ROOT / "data" / "targets" / "lhand.csv"
-    if not path.exists():
-        pytest.skip("sample data not generated")
+    path = ROOT / "data" / "targets" / "lhand.csv"  # committed sample data
     frames, targets, _ = read_target_file(path, "contacts[0].target_file")
     assert len(frames) > 10 and np.all(np.diff(frames) == 1) and np.all(np.isfinite(targets))
 

@@ -10,7 +10,7 @@ from retarget.pipeline import prepare, run_job
 from retarget.pipeline.runner import NoProgress
 from tests.test_runner import make_clips, outputs, pipeline
 
-distributed = pytest.importorskip("distributed")
+import distributed  # noqa: E402  (a dependency: dask[distributed])
 
 
 @pytest.mark.slow
