@@ -92,6 +92,27 @@ def _plan(sk: Skeleton) -> _Plan:
     return plan
 
 
+def apply_dof_rotations(h: np.ndarray, steps, cos: np.ndarray, sin: np.ndarray, axes=None) -> None:
+    """Right-multiply one bone's running ``G`` by its dof rotations, in place.
+
+    h : (3, 3, F) float, ``G^T`` with frames last (row a = column a of G)
+    steps : ((axis, dof column), ...) in right-multiplication order (last-listed dof first)
+    cos, sin : (D, F) float of every dof's angle
+    axes : (D, 3, F) float or None; when given, each dof's world axis (column ``axis`` of
+        the running matrix right after its rotation) is stored at its column
+    """
+    for k, col in steps:
+        a, b = _OTHER[k]
+        c, s = cos[col], sin[col]
+        ra, rb = h[a].copy(), h[b]
+        h[a] *= c
+        h[a] += rb * s
+        rb *= c
+        rb -= ra * s
+        if axes is not None:
+            axes[col] = h[k]
+
+
 def forward_kinematics(
     sk: Skeleton,
     root: np.ndarray,
@@ -141,16 +162,7 @@ def forward_kinematics(
             start[j] = end[p]
             if translation is not None:
                 start[j] += np.einsum("jit,tj->it", h, translation[:, j])
-        for k, col in plan.steps[j]:
-            a, b = _OTHER[k]
-            c, s = cos[col], sin[col]
-            ra, rb = h[a].copy(), h[b]
-            h[a] *= c
-            h[a] += rb * s
-            rb *= c
-            rb -= ra * s
-            if with_axes:
-                axes[col] = h[k]
+        apply_dof_rotations(h, plan.steps[j], cos, sin, axes)
         np.dot(sk.C[j] if p >= 0 else np.eye(3), h.reshape(3, 3 * T), out=WT[j].reshape(3, 3 * T))
         if p < 0:
             end[j] = start[j]
