@@ -87,6 +87,7 @@ def chain_fk(pr: Problem, base: Base, q: np.ndarray) -> ChainPose:
     end = np.empty((B, 3, F))
     axes = np.empty((n, 3, F))
     cos, sin = np.cos(q), np.sin(q)
+    ta, tb = np.empty((3, F)), np.empty((3, F))
     nb = 0
     for i in range(B):
         h = H[i]
@@ -99,15 +100,19 @@ def chain_fk(pr: Problem, base: Base, q: np.ndarray) -> ChainPose:
             np.dot(pr.D[i].T, H[p].reshape(3, 3 * F), out=h.reshape(3, 3 * F))
             start[i] = end[p]
         for k, col in pr.steps[i]:
+            # rows (a, b) <- (c a + s b, c b - s a): the rotation of dof ``col`` about axis k
             a, b = _OTHER[k]
             c, s = cos[col], sin[col]
-            ra, rb = h[a].copy(), h[b]
-            h[a] *= c
-            h[a] += rb * s
+            ra, rb = h[a], h[b]
+            np.multiply(ra, s, out=ta)
+            np.multiply(rb, s, out=tb)
+            ra *= c
+            ra += tb
             rb *= c
-            rb -= ra * s
+            rb -= ta
             axes[col] = h[k]
-        np.add(start[i], np.dot(pr.u[i], h.reshape(3, 3 * F)).reshape(3, F), out=end[i])
+        np.dot(pr.u[i], h.reshape(3, 3 * F), out=end[i].reshape(3 * F))
+        end[i] += start[i]
     return ChainPose(H, start, end, axes)
 
 
@@ -120,13 +125,21 @@ def _cross_rows(a: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 def contact_jacobian(pr: Problem, fk: ChainPose) -> np.ndarray:
     """Stacked effector Jacobians, (3C, n, F) [file units / rad], rows contact-major."""
+    C, n, F = len(pr.effector_slot), pr.n, fk.axes.shape[-1]
+    J = np.empty((C, 3, n, F))
     joints = fk.start[pr.var_slot]  # (n, 3, F)
-    rows = []
-    for e in pr.effector_slot:
-        Jc = _cross_rows(fk.axes, fk.end[e][None] - joints)  # (3, n, F)
-        Jc *= pr.affects[:, e][None, :, None]
-        rows.append(Jc)
-    return np.concatenate(rows, axis=0) if rows else np.zeros((0, pr.n, fk.axes.shape[-1]))
+    ax, ay, az = fk.axes[:, 0], fk.axes[:, 1], fk.axes[:, 2]
+    tmp = np.empty((n, F))
+    for c, e in enumerate(pr.effector_slot):
+        d = fk.end[e][None] - joints  # (n, 3, F)
+        dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+        for row, (u, v, w, z) in enumerate(((ay, dz, az, dy), (az, dx, ax, dz), (ax, dy, ay, dx))):
+            np.multiply(u, v, out=J[c, row])
+            np.multiply(w, z, out=tmp)
+            J[c, row] -= tmp
+        if not pr.affects[:, e].all():
+            J[c] *= pr.affects[:, e][None, :, None]
+    return J.reshape(3 * C, n, F)
 
 
 def point_jacobian(pr: Problem, fk: ChainPose, slots: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -31,8 +31,8 @@ from ..skeleton import Motion, Skeleton
 from . import tasks
 from .chains import Problem, build_problem
 from .config import ContactTargets, Solution, SolverConfig
-from .jacobian import base_from_pose, chain_fk, check_supported, contact_jacobian, point_jacobian
-from .limits import allowed_range, column_limits, locked
+from .jacobian import Base, base_slots, chain_fk, check_supported, contact_jacobian, point_jacobian
+from .limits import ON_BOUND_RAD, allowed_range, column_limits
 
 #: [rad] largest change of any dof in one iteration (a trust region for far targets)
 MAX_STEP_RAD = 0.5
@@ -43,6 +43,14 @@ RCOND = 1e-8
 #: in practice): it stops, unconverged
 STALL_FRACTION = 0.1
 STALL_ITERATIONS = 8
+#: one-contact steps: a frame whose two smallest squared singular values lie closer than
+#: this fraction of their spread goes through the eigen-decomposition
+GAP_FRACTION = 1e-4
+#: one-contact pinv steps: a frame with s_min^2 <= DIRECT_RCOND s_max^2 goes through the
+#: eigen-decomposition (where the cut-off RCOND may apply)
+DIRECT_RCOND = 1e-6
+#: frames join the working pool once this fraction of chunk_frames is free (or all the rest fit)
+ADMIT_FRACTION = 0.25
 
 
 def activity(contacts: Sequence[ContactTargets], T: int) -> tuple[np.ndarray, np.ndarray]:
@@ -73,12 +81,26 @@ def goals(contacts, rows: np.ndarray, p_input_m: np.ndarray) -> np.ndarray:
     return p_input_m + w[..., None] * (tgt - p_input_m)
 
 
-def gram_step(J: np.ndarray, e: np.ndarray, method: str, damping: float):
+def gram_step(J: np.ndarray, e: np.ndarray, method: str, damping: float, inverse: bool = False):
     """One least-squares step for every frame.
 
     J : (m, n, F) [file units / rad]; e : (m, F) [file units]; damping [file units]
-    returns : dq (n, F) [rad], and (U (F, m, m), f (F, m)) with ``J^+ = J^T U diag(f) U^T``
+    inverse : also return ``M`` (F, m, m) with ``J^+ = J^T M`` (damped for dls)
+    returns : dq (n, F) [rad], M or None
+
+    With one contact (m = 3) the 3x3 system is solved in closed form (the smallest
+    eigenvalue of ``J J^T`` from the trigonometric formula, the step by cofactors); the
+    frames where that is not accurate to rounding (two smallest eigenvalues nearly
+    equal; for pinv also a nearly rank-deficient ``J``) take the eigen-decomposition,
+    as do problems with more rows. Both give the same step up to rounding.
     """
+    if J.shape[0] == 3:
+        return _step3(J, e, method, damping, inverse)
+    return _step_eigh(J, e, method, damping, inverse)
+
+
+def _step_eigh(J, e, method, damping, inverse):
+    """:func:`gram_step` through one batched eigen-decomposition of ``J J^T``."""
     G = np.einsum("ivf,jvf->fij", J, J)
     s, U = np.linalg.eigh(G)  # s = singular values squared, ascending
     smax = np.maximum(s[:, -1:], 0.0)
@@ -94,17 +116,95 @@ def gram_step(J: np.ndarray, e: np.ndarray, method: str, damping: float):
     Ue = np.einsum("fij,if->fj", U, e)
     y = np.einsum("fij,fj->if", U, f * Ue)
     dq = np.einsum("ivf,if->vf", J, y)
-    return dq, (U, f)
+    return dq, (np.einsum("fik,fk,fjk->fij", U, f, U) if inverse else None)
 
 
-def _nullspace_step(J, U, f, Jo, eo, dq1, damping):
+def _eig3(a, b, c, d, g, h):
+    """Eigenvalues of symmetric 3x3 matrices [[a d g] [d b h] [g h c]] (each (F,)), trigonometric form.
+
+    returns : smallest, middle, largest (F,) each; accurate to rounding of the largest
+        except where the two smallest nearly coincide (callers check the gap)
+    """
+    q = (a + b + c) / 3.0
+    a, b, c = a - q, b - q, c - q
+    p = np.sqrt((a * a + b * b + c * c + 2.0 * (d * d + g * g + h * h)) / 6.0)
+    det = a * (b * c - h * h) - d * (d * c - h * g) + g * (d * h - b * g)
+    ps = np.where(p > 0.0, p, 1.0)
+    phi = np.arccos(np.clip(det / (2.0 * ps * ps * ps), -1.0, 1.0)) / 3.0
+    big = q + 2.0 * p * np.cos(phi)
+    small = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return small, 3.0 * q - big - small, big
+
+
+def _step3(J, e, method, damping, inverse):
+    """:func:`gram_step` for m = 3 rows in closed form (eigen path for the frames that need it)."""
+    F = J.shape[-1]
+    G = np.einsum("ivf,jvf->ijf", J, J)
+    g00, g11, g22, g01, g02, g12 = G[0, 0], G[1, 1], G[2, 2], G[0, 1], G[0, 2], G[1, 2]
+    direct = np.ones(F, dtype=bool)
+    damped = method == "dls" and damping > 0
+    if damped:
+        # lambda > 0 only where s_min < 2 d, i.e. where J J^T - 4 d^2 I is not positive
+        # definite (leading minors); only those frames need s_min.
+        w = 4.0 * damping**2
+        a0, a1, a2 = g00 - w, g11 - w, g22 - w
+        m2 = a0 * a1 - g01 * g01
+        m3 = a0 * (a1 * a2 - g12 * g12) - g01 * (g01 * a2 - g12 * g02) + g02 * (g01 * g12 - a1 * g02)
+        need = ~((a0 > 0.0) & (m2 > 0.0) & (m3 > 0.0))
+    else:
+        # no eigenvalue cut off where s_min^2 > DIRECT_RCOND s_max^2; det > DIRECT_RCOND tr^3
+        # proves it (s_min^2 >= det / s_max^4... >= det / tr^2 and s_max^2 <= tr)
+        tr = g00 + g11 + g22
+        d3 = g00 * (g11 * g22 - g12 * g12) - g01 * (g01 * g22 - g12 * g02) + g02 * (g01 * g12 - g11 * g02)
+        need = ~(d3 > DIRECT_RCOND * tr * tr * tr)
+    lam2 = np.zeros(F)
+    sub = np.flatnonzero(need)
+    if len(sub):
+        if len(sub) == F:
+            sub = slice(None)
+        smin2, smid2, smax2 = _eig3(g00[sub], g11[sub], g22[sub], g01[sub], g02[sub], g12[sub])
+        # the closed-form s_min is exact to rounding unless the two smallest nearly coincide
+        ok = (smid2 - smin2) >= GAP_FRACTION * (smax2 - smin2)
+        if damped:
+            smin = np.sqrt(np.maximum(smin2, 0.0))
+            lam2[sub] = damping**2 * np.clip(1.0 - (smin / (2.0 * damping)) ** 2, 0.0, 1.0)
+        else:
+            ok &= smin2 > DIRECT_RCOND * smax2
+        direct[sub] = ok
+    # (J J^T + lambda^2 I)^-1 = adj / det (symmetric): y = adj e / det, dq = J^T y
+    m00, m11, m22 = g00 + lam2, g11 + lam2, g22 + lam2
+    c00 = m11 * m22 - g12 * g12
+    c01 = g02 * g12 - g01 * m22
+    c02 = g01 * g12 - g02 * m11
+    c11 = m00 * m22 - g02 * g02
+    c12 = g01 * g02 - m00 * g12
+    c22 = m00 * m11 - g01 * g01
+    det = m00 * c00 + g01 * c01 + g02 * c02
+    r = 1.0 / np.where(direct, det, 1.0)
+    adj = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22]).reshape(3, 3, F)
+    y = np.einsum("ijf,jf->if", adj, e)
+    y *= r
+    dq = np.einsum("ivf,if->vf", J, y)
+    M = None
+    if inverse:
+        M = np.ascontiguousarray((adj * r).transpose(2, 0, 1))
+    slow = np.flatnonzero(~direct)
+    if len(slow):
+        dq[:, slow], M_s = _step_eigh(J[..., slow], e[:, slow], method, damping, inverse)
+        if inverse:
+            M[slow] = M_s
+    return dq, M
+
+
+def _nullspace_step(J, M, Jo, eo, dq1, damping):
     """Secondary task in the contacts' null space (task priority, damped).
 
-    J : (m, n, F); Jo : (K, n, F) obstacle rows; eo : (K, F) [file units]; dq1 : (n, F)
+    J : (m, n, F); M : (F, m, m) with ``J^+ = J^T M``; Jo : (K, n, F) obstacle rows;
+    eo : (K, F) [file units]; dq1 : (n, F)
     returns : dq2 (n, F)
     """
     Jf = J.transpose(2, 0, 1)  # (F, m, n)
-    P = np.einsum("fmi,fik,fjk->fmj", Jf.transpose(0, 2, 1), U, U * f[:, None, :])  # (F, n, m) J^+
+    P = Jf.transpose(0, 2, 1) @ M  # (F, n, m) J^+
     n = Jf.shape[2]
     N = np.eye(n)[None] - P @ Jf  # (F, n, n)
     Jof = Jo.transpose(2, 0, 1)  # (F, K, n)
@@ -115,63 +215,131 @@ def _nullspace_step(J, U, f, Jo, eo, dq1, damping):
     return np.einsum("fkn,fk->nf", Jt, z)
 
 
-class _Chunk:
-    """Per-frame state of the frames still iterating (frames last)."""
+class _Pool:
+    """Per-frame state of the frames being iterated; frames on the last axis of every array.
 
-    def __init__(self, **arrays):
-        self.__dict__.update(arrays)
+    x : (6, n, F) float [rad], rows q, lo, hi, best_q, lo + ON_BOUND_RAD, hi - ON_BOUND_RAD
+    s : (3, F) float, best score, error of the best iterate [m], stall reference score
+        (the largest float until the first evaluation)
+    i : (4, F) int, index into the frames being solved, iterations done, iteration of
+        the best iterate, iteration of the stall reference
+    pts : (C + S, 3, F) float [file units], each contact's goal, then each base slot's start
+    base_H : (S, 3, 3, F) float, the base slots' ``(W_parent C_b)^T``
+    """
 
-    def take(self, keep):
-        out = {}
-        for k, v in self.__dict__.items():
-            out[k] = v.take(keep) if hasattr(v, "take") and not isinstance(v, np.ndarray) else v[..., keep]
-        return _Chunk(**out)
+    FIELDS = ("x", "s", "i", "pts", "base_H")
+
+    def __init__(self, x, s, i, pts, base_H):
+        self.x, self.s, self.i, self.pts, self.base_H = x, s, i, pts, base_H
+
+    @property
+    def size(self) -> int:
+        return self.i.shape[-1]
+
+    def take(self, keep: np.ndarray) -> "_Pool":
+        return _Pool(*(getattr(self, k)[..., keep] for k in self.FIELDS))
+
+    def join(self, other: "_Pool") -> "_Pool":
+        return _Pool(*(np.concatenate([getattr(self, k), getattr(other, k)], axis=-1) for k in self.FIELDS))
 
 
-def _solve_chunk(sk: Skeleton, pr: Problem, motion: Motion, idx, contacts, rows, cfg: SolverConfig, obstacles):
-    """Solve frames ``idx`` (all with the same active contacts). Returns per-frame arrays."""
+def _admit(sk, pr, pre, motion, frames, gid, contacts, rows, cfg) -> _Pool:
+    """Start state of ``frames`` (their input pose), from one chain FK along the root paths ``pre``.
+
+    pre : the Problem of ``root -> effector`` for every contact (its FK set holds every
+        ancestor of the chains); gid : (F,) int, the frames' indices into the solved set
+    """
+    F = len(frames)
     mpu = sk.metres_per_unit
-    F = len(idx)
-    pose = forward_kinematics(sk, motion.root[idx], motion.angles[idx])
-    base = base_from_pose(sk, pr, pose)
+    v = pre.variables
+    q_pre = np.ascontiguousarray(motion.angles[frames[:, None], v[:, 0], v[:, 1]].T)  # (n', F)
+    root = Base(np.broadcast_to(sk.C[0].T[None, :, :, None], (1, 3, 3, F)), (sk.position + motion.root[frames]).T[None])
+    fk = chain_fk(pre, root, q_pre)
+    slot = {int(b): i for i, b in enumerate(pre.bones)}
+    slots = base_slots(pr)
+    C, S, n = pr.n_contacts, len(slots), pr.n
+    pts = np.empty((C + S, 3, F))
+    base_H = np.empty((S, 3, 3, F))
+    for i, s in enumerate(slots):
+        b = int(pr.bones[s])
+        if b == 0:
+            base_H[i], pts[C + i] = root.H[0], root.start[0]
+        else:  # (W_p C_b)^T = (C_p^T C_b)^T (W_p C_p)^T
+            ps = slot[int(sk.parents[b])]
+            np.dot(pr.D[s].T, fk.H[ps].reshape(3, 3 * F), out=base_H[i].reshape(3, 3 * F))
+            pts[C + i] = fk.end[ps]
+    col = {(int(b), int(a)): i for i, (b, a) in enumerate(v)}
     var = pr.variables
-    q_in = motion.angles[idx][:, var[:, 0], var[:, 1]].T.copy()  # (n, F)
-    lo, hi = allowed_range(column_limits(sk, var)[:, None, :], q_in, cfg.joint_limits)
-    eff_bones = pr.bones[pr.effector_slot]
-    p_in = pose.end[:, eff_bones] * mpu  # (F, C, 3) [m]
-    goal = (goals(contacts, rows, p_in) / mpu).transpose(1, 2, 0)  # (C, 3, F) [file units]
-    q = np.clip(q_in, lo, hi) if cfg.joint_limits == "clamp" else q_in.copy()
-    hold = ~pr.free[:, None]
-    lo = np.where(hold, q, lo)
-    hi = np.where(hold, q, hi)
+    x = np.empty((6, n, F))
+    q, lo, hi, best_q, lo_on, hi_on = x
+    q[...] = q_pre[[col[(int(b), int(a))] for b, a in var]]
+    lo[...], hi[...] = allowed_range(column_limits(sk, var)[:, None, :], q, cfg.joint_limits)
+    p_in = fk.end[[slot[int(b)] for b in pr.bones[pr.effector_slot]]].transpose(2, 0, 1) * mpu  # (F, C, 3) [m]
+    pts[:C] = (goals(contacts, rows, p_in) / mpu).transpose(1, 2, 0)  # [file units]
+    if cfg.joint_limits == "clamp":
+        np.clip(q, lo, hi, out=q)
+    hold = ~pr.free
+    lo[hold] = q[hold]
+    hi[hold] = q[hold]
+    best_q[...] = q
+    np.add(lo, ON_BOUND_RAD, out=lo_on)
+    np.subtract(hi, ON_BOUND_RAD, out=hi_on)
+    s = np.empty((3, F))
+    s[:2] = np.inf
+    s[2] = np.finfo(np.float64).max
+    i = np.zeros((4, F), dtype=np.int64)
+    i[0] = gid
+    return _Pool(x, s, i, pts, base_H)
 
+
+def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, rows, cfg: SolverConfig, obstacles):
+    """Solve ``frames`` (all with the same active contacts); per-frame results.
+
+    A pool of at most ``cfg.chunk_frames`` frames iterates together; frames leave it when
+    done and the next ones join once there is room, so the slow tail of one batch is
+    iterated together with the next batch. Every frame's iterates depend on that frame only.
+    rows : (N, C) int, each contact's row of every frame
+    returns : q (n, N) [rad], error (N,) [m], iterations (N,), converged (N,) bool
+    """
+    mpu = sk.metres_per_unit
+    N = len(frames)
+    pre = build_problem(sk, [("root", ct.effector) for ct in contacts])
     bone_obs = [o for o in obstacles if getattr(o, "repulsion", "bone") == "bone"]
     seed_obs = [o for o in obstacles if getattr(o, "repulsion", "bone") == "seed"]
     chain_slots = tasks.chain_bones_with_length(sk, pr, pr.chain_bone_slots)
     contact_slots = [tasks.chain_bones_with_length(sk, pr, c) for c in pr.chain_slots]
 
-    out_q = q.copy()
-    out_err = np.full(F, np.inf)
-    out_it = np.zeros(F, dtype=np.int64)
-    out_ok = np.zeros(F, dtype=bool)
-    best_score = np.full(F, np.inf)
-    ref_score = np.full(F, np.inf)
-    ref_it = np.zeros(F, dtype=np.int64)
-    st = _Chunk(live=np.arange(F), q=q, lo=lo, hi=hi, goal=goal, base=base)
-    eps_u = cfg.epsilon / mpu
+    out_q = np.empty((pr.n, N))
+    out_err = np.full(N, np.inf)
+    out_it = np.zeros(N, dtype=np.int64)
+    out_ok = np.zeros(N, dtype=bool)
+    eps = cfg.epsilon
     damp_u = cfg.damping / mpu
     C = pr.n_contacts
-    it = 0
+    held = None if pr.free.all() else pr.free[:, None]
+    admit_min = max(1, int(cfg.chunk_frames * ADMIT_FRACTION))
+    st, nxt = None, 0
     while True:
-        fk = chain_fk(pr, st.base, st.q)
-        p = fk.end[pr.effector_slot]  # (C, 3, F)
-        resid = st.goal - p
-        err = np.sqrt((resid**2).sum(axis=1)).max(axis=0) * mpu  # (F,) [m]
-        aim = resid
-        pen = np.zeros_like(err)
+        room = cfg.chunk_frames - (st.size if st is not None else 0)
+        if nxt < N and room >= min(admit_min, N - nxt):
+            sel = np.arange(nxt, min(N, nxt + room))
+            new = _admit(sk, pr, pre, motion, frames[sel], sel, contacts, rows[sel], cfg)
+            st = new if st is None or st.size == 0 else st.join(new)
+            nxt = sel[-1] + 1
+        if st is None or st.size == 0:
+            break
+        q, lo, hi, best_q, lo_on, hi_on = st.x
+        best, best_err, ref = st.s
+        it, ref_it = st.i[1], st.i[3]
+        fk = chain_fk(pr, Base(st.base_H, st.pts[C:]), q)
+        resid = st.pts[:C] - fk.end[pr.effector_slot]  # (C, 3, F)
+        sq = np.einsum("cif,cif->cf", resid, resid)
+        err = np.sqrt(sq[0] if C == 1 else sq.max(axis=0)) * mpu  # (F,) [m]
+        aim, step_err = resid, err
+        score = err
         if obstacles:
             clr = tasks.min_clearance(obstacles, fk.start[chain_slots], fk.end[chain_slots], mpu)
-            pen = np.maximum(-clr, 0.0)
+            score = err + np.maximum(-clr, 0.0)
             if seed_obs:
                 aim = resid.copy()
                 for c in range(C):
@@ -180,51 +348,59 @@ def _solve_chunk(sk: Skeleton, pr: Problem, motion: Motion, idx, contacts, rows,
                     ff = np.arange(len(k))
                     v = np.maximum(cl.violation[k, ff], 0.0)
                     aim[c] += cl.normal[k, :, ff].T * (v / mpu)
-        step_err = np.sqrt((aim**2).sum(axis=1)).max(axis=0) * mpu
-        bone_pen = 0.0
+                step_err = np.sqrt((aim**2).sum(axis=1)).max(axis=0) * mpu
+        ok = step_err <= eps
         if bone_obs:
             bone_pen = np.maximum(-tasks.min_clearance(bone_obs, fk.start[chain_slots], fk.end[chain_slots], mpu), 0.0)
-        finite = np.isfinite(err) & np.isfinite(st.q).all(axis=0)
-        score = np.where(finite, err + pen, np.inf)
-        live = st.live
-        better = score < best_score[live]
-        bl = live[better]
-        best_score[bl] = score[better]
-        out_q[:, bl] = st.q[:, better]
-        out_err[bl] = err[better]
-        out_it[bl] = it
-        ok = finite & (step_err <= cfg.epsilon) & (np.asarray(bone_pen) <= 0.0)
-        out_ok[live[ok]] = err[ok] <= cfg.epsilon
-        ref = ref_score[live]
-        gap = np.where(np.isfinite(ref), np.maximum(ref - cfg.epsilon, 0.0), 0.0)
-        gain = np.isinf(ref) | (score < ref - STALL_FRACTION * gap)
-        ref_score[live[gain]] = score[gain]
-        ref_it[live[gain]] = it
-        stalled = it - ref_it[live] >= STALL_ITERATIONS
-        done = ok | ~finite | stalled | (it >= cfg.max_iterations)
-        if done.all():
-            break
-        if done.any():
+            ok &= bone_pen <= 0.0
+        finite = np.isfinite(err) & np.isfinite(q).all(axis=0)
+        ok &= finite
+        score = np.where(finite, score, np.inf)
+        better = score < best
+        np.copyto(best, score, where=better)
+        np.copyto(best_err, err, where=better)
+        np.copyto(st.i[2], it, where=better)
+        np.copyto(best_q, q, where=better)
+        # stalled: no gain of STALL_FRACTION of the gap to epsilon in STALL_ITERATIONS
+        gain = score < ref - STALL_FRACTION * np.maximum(ref - eps, 0.0)
+        np.copyto(ref, score, where=gain)
+        np.copyto(ref_it, it, where=gain)
+        done = ok | ~finite | (it - ref_it >= STALL_ITERATIONS) | (it >= cfg.max_iterations)
+        if np.count_nonzero(done):
+            fin = np.flatnonzero(done)
+            g = st.i[0, fin]
+            out_q[:, g] = best_q[:, fin]
+            out_err[g] = best_err[fin]
+            out_it[g] = st.i[2, fin]
+            out_ok[g] = ok[fin] & (err[fin] <= eps)
             keep = np.flatnonzero(~done)
             st = st.take(keep)
+            if not len(keep):
+                continue
+            q, lo, hi, best_q, lo_on, hi_on = st.x
             fk = fk._replace(H=None, start=fk.start[..., keep], end=fk.end[..., keep], axes=fk.axes[..., keep])
             aim = aim[..., keep]
         Jm = contact_jacobian(pr, fk)  # (3C, n, F)
         e = aim.reshape(3 * C, -1)
+        at_lo = q <= lo_on
+        at_hi = q >= hi_on
         descent = np.einsum("ivf,if->vf", Jm, e)
-        free = ~locked(st.q, st.lo, st.hi, descent)
-        free &= pr.free[:, None]
+        free = ~((at_lo & (descent < 0)) | (at_hi & (descent > 0)))  # limits.locked
+        if held is not None:
+            free &= held
         Jm *= free[None]
-        dq, (U, f) = gram_step(Jm, e, cfg.method, damp_u)
+        dq, M = gram_step(Jm, e, cfg.method, damp_u, inverse=bool(bone_obs))
         # A free dof on a bound that the step still pushes outward is dropped too, and
         # those frames' steps redone (one active-set pass).
-        out = locked(st.q, st.lo, st.hi, dq) & free
+        out = ((at_lo & (dq < 0)) | (at_hi & (dq > 0))) & free
         redo = np.flatnonzero(out.any(axis=0))
         if len(redo):
             free[:, redo] &= ~out[:, redo]
             Jr = Jm[..., redo] * free[None, :, redo]
-            dq_r, (U_r, f_r) = gram_step(Jr, e[:, redo], cfg.method, damp_u)
-            Jm[..., redo], dq[:, redo], U[redo], f[redo] = Jr, dq_r, U_r, f_r
+            dq_r, M_r = gram_step(Jr, e[:, redo], cfg.method, damp_u, inverse=bool(bone_obs))
+            Jm[..., redo], dq[:, redo] = Jr, dq_r
+            if bone_obs:
+                M[redo] = M_r
         if bone_obs:
             cl = tasks.closest_per_bone(bone_obs, fk.start[chain_slots], fk.end[chain_slots], mpu)
             act = cl.violation > 0
@@ -232,14 +408,17 @@ def _solve_chunk(sk: Skeleton, pr: Problem, motion: Motion, idx, contacts, rows,
                 Jp = point_jacobian(pr, fk, chain_slots, cl.point)  # (K, 3, n, F)
                 Jo = np.einsum("kaf,kanf->knf", cl.normal, Jp) * (act[:, None] & free[None])
                 eo = np.where(act, cl.violation, 0.0) / mpu
-                dq = dq + _nullspace_step(Jm, U, f, Jo, eo, dq, damp_u)
-        dq *= cfg.step
-        big = np.abs(dq).max(axis=0)
-        dq *= np.where(big > MAX_STEP_RAD, MAX_STEP_RAD / np.maximum(big, 1e-300), 1.0)
-        st.q = np.clip(st.q + dq, st.lo, st.hi)
-        it += 1
+                dq = dq + _nullspace_step(Jm, M, Jo, eo, dq, damp_u)
+        if cfg.step != 1.0:
+            dq *= cfg.step
+        # trust region: no dof moves more than MAX_STEP_RAD
+        dq *= np.minimum(MAX_STEP_RAD / np.maximum(np.abs(dq).max(axis=0), 1e-300), 1.0)
+        q += dq
+        np.maximum(q, lo, out=q)  # = np.clip(q + dq, lo, hi)
+        np.minimum(q, hi, out=q)
+        st.i[1] += 1
     # A frame ends at its best iterate; report its error and iteration count.
-    out_ok &= out_err <= cfg.epsilon
+    out_ok &= out_err <= eps
     return out_q, out_err, out_it, out_ok
 
 
@@ -277,13 +456,9 @@ def solve(
             pr = build_problem(sk, [(c.start, c.effector) for c in cs])
             check_supported(sk, pr, motion)
             frames = frames_act[which.ravel() == k]
-            for a in range(0, len(frames), config.chunk_frames):
-                idx = frames[a : a + config.chunk_frames]
-                q, err, it, ok = _solve_chunk(sk, pr, motion, idx, cs, row[idx][:, ci], config, obstacles)
-                sub = angles[idx]
-                sub[:, pr.variables[:, 0], pr.variables[:, 1]] = q.T
-                angles[idx] = sub
-                error[idx], iters[idx], conv[idx] = err, it, ok
+            q, err, it, ok = _solve_frames(sk, pr, motion, frames, cs, row[frames][:, ci], config, obstacles)
+            angles[frames[:, None], pr.variables[:, 0], pr.variables[:, 1]] = q.T
+            error[frames], iters[frames], conv[frames] = err, it, ok
     out = motion.with_changes(angles=angles)
     clearance = np.full(T, np.inf)
     if obstacles and contacts:
