@@ -130,10 +130,18 @@ def _eig3(a, b, c, d, g, h):
     p = np.sqrt((a * a + b * b + c * c + 2.0 * (d * d + g * g + h * h)) / 6.0)
     det = a * (b * c - h * h) - d * (d * c - h * g) + g * (d * h - b * g)
     ps = np.where(p > 0.0, p, 1.0)
-    phi = np.arccos(np.clip(det / (2.0 * ps * ps * ps), -1.0, 1.0)) / 3.0
+    phi = np.arccos(np.minimum(np.maximum(det / (2.0 * ps * ps * ps), -1.0), 1.0)) / 3.0
     big = q + 2.0 * p * np.cos(phi)
-    small = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    small = q + 2.0 * p * np.cos(phi + _TWO_THIRDS_PI)
     return small, 3.0 * q - big - small, big
+
+
+_TWO_THIRDS_PI = 2.0 * np.pi / 3.0
+# cofactor (i, j) of a 3x3 matrix flattened row-major: m[_CA] * m[_CB] - m[_CC] * m[_CD]
+_CA = np.array([4, 5, 3, 7, 8, 6, 1, 2, 0])
+_CB = np.array([8, 6, 7, 2, 0, 1, 5, 3, 4])
+_CC = np.array([5, 3, 4, 8, 6, 7, 2, 0, 1])
+_CD = np.array([7, 8, 6, 1, 2, 0, 4, 5, 3])
 
 
 def _step3(J, e, method, damping, inverse):
@@ -152,12 +160,12 @@ def _step3(J, e, method, damping, inverse):
         m3 = a0 * (a1 * a2 - g12 * g12) - g01 * (g01 * a2 - g12 * g02) + g02 * (g01 * g12 - a1 * g02)
         need = ~((a0 > 0.0) & (m2 > 0.0) & (m3 > 0.0))
     else:
-        # no eigenvalue cut off where s_min^2 > DIRECT_RCOND s_max^2; det > DIRECT_RCOND tr^3
-        # proves it (s_min^2 >= det / s_max^4... >= det / tr^2 and s_max^2 <= tr)
+        # no eigenvalue is cut off where s_min^2 > DIRECT_RCOND s_max^2, which
+        # det > DIRECT_RCOND tr^3 proves (s_min^2 >= det / s_max^4 * s_max^2 >= det / tr^2, s_max^2 <= tr)
         tr = g00 + g11 + g22
         d3 = g00 * (g11 * g22 - g12 * g12) - g01 * (g01 * g22 - g12 * g02) + g02 * (g01 * g12 - g11 * g02)
         need = ~(d3 > DIRECT_RCOND * tr * tr * tr)
-    lam2 = np.zeros(F)
+    Mf = G.reshape(9, F)
     sub = np.flatnonzero(need)
     if len(sub):
         if len(sub) == F:
@@ -167,29 +175,26 @@ def _step3(J, e, method, damping, inverse):
         ok = (smid2 - smin2) >= GAP_FRACTION * (smax2 - smin2)
         if damped:
             smin = np.sqrt(np.maximum(smin2, 0.0))
-            lam2[sub] = damping**2 * np.clip(1.0 - (smin / (2.0 * damping)) ** 2, 0.0, 1.0)
+            lam2 = damping**2 * np.minimum(np.maximum(1.0 - (smin / (2.0 * damping)) ** 2, 0.0), 1.0)
+            Mf = Mf.copy()
+            Mf[0:9:4, sub] += lam2  # J J^T + lambda^2 I
         else:
             ok &= smin2 > DIRECT_RCOND * smax2
         direct[sub] = ok
     # (J J^T + lambda^2 I)^-1 = adj / det (symmetric): y = adj e / det, dq = J^T y
-    m00, m11, m22 = g00 + lam2, g11 + lam2, g22 + lam2
-    c00 = m11 * m22 - g12 * g12
-    c01 = g02 * g12 - g01 * m22
-    c02 = g01 * g12 - g02 * m11
-    c11 = m00 * m22 - g02 * g02
-    c12 = g01 * g02 - m00 * g12
-    c22 = m00 * m11 - g01 * g01
-    det = m00 * c00 + g01 * c01 + g02 * c02
+    adj = Mf[_CA] * Mf[_CB]
+    adj -= Mf[_CC] * Mf[_CD]
+    adj = adj.reshape(3, 3, F)
+    det = np.einsum("jf,jf->f", Mf[:3], adj[:, 0])
     r = 1.0 / np.where(direct, det, 1.0)
-    adj = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22]).reshape(3, 3, F)
     y = np.einsum("ijf,jf->if", adj, e)
     y *= r
     dq = np.einsum("ivf,if->vf", J, y)
     M = None
     if inverse:
         M = np.ascontiguousarray((adj * r).transpose(2, 0, 1))
-    slow = np.flatnonzero(~direct)
-    if len(slow):
+    if not direct.all():
+        slow = np.flatnonzero(~direct)
         dq[:, slow], M_s = _step_eigh(J[..., slow], e[:, slow], method, damping, inverse)
         if inverse:
             M[slow] = M_s
@@ -393,8 +398,8 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
         # A free dof on a bound that the step still pushes outward is dropped too, and
         # those frames' steps redone (one active-set pass).
         out = ((at_lo & (dq < 0)) | (at_hi & (dq > 0))) & free
-        redo = np.flatnonzero(out.any(axis=0))
-        if len(redo):
+        if out.any():
+            redo = np.flatnonzero(out.any(axis=0))
             free[:, redo] &= ~out[:, redo]
             Jr = Jm[..., redo] * free[None, :, redo]
             dq_r, M_r = gram_step(Jr, e[:, redo], cfg.method, damp_u, inverse=bool(bone_obs))
@@ -412,7 +417,9 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
         if cfg.step != 1.0:
             dq *= cfg.step
         # trust region: no dof moves more than MAX_STEP_RAD
-        dq *= np.minimum(MAX_STEP_RAD / np.maximum(np.abs(dq).max(axis=0), 1e-300), 1.0)
+        big = np.abs(dq).max(axis=0)
+        if big.max() > MAX_STEP_RAD:
+            dq *= np.minimum(MAX_STEP_RAD / np.maximum(big, 1e-300), 1.0)
         q += dq
         np.maximum(q, lo, out=q)  # = np.clip(q + dq, lo, hi)
         np.minimum(q, hi, out=q)
@@ -420,6 +427,18 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
     # A frame ends at its best iterate; report its error and iteration count.
     out_ok &= out_err <= eps
     return out_q, out_err, out_it, out_ok
+
+
+def _patterns(act: np.ndarray):
+    """Distinct rows of ``act`` (K, C) bool in lexicographic order, and each row's pattern index (K,)."""
+    C = act.shape[1]
+    if C > 62:
+        patterns, which = np.unique(act, axis=0, return_inverse=True)
+        return patterns, which.ravel()
+    code = act.astype(np.int64) @ (np.int64(1) << np.arange(C - 1, -1, -1, dtype=np.int64))
+    codes, which = np.unique(code, return_inverse=True)
+    patterns = ((codes[:, None] >> np.arange(C - 1, -1, -1)) & 1).astype(bool)
+    return patterns, which.ravel()
 
 
 def solve(
@@ -448,7 +467,7 @@ def solve(
     if contacts:
         for c in contacts:  # chains are checked before any frame is solved
             sk.chain(c.start, c.effector)
-        patterns, which = np.unique(act[any_act], axis=0, return_inverse=True)
+        patterns, which = _patterns(act[any_act])
         frames_act = np.flatnonzero(any_act)
         for k, pat in enumerate(patterns):
             cs = [c for c, a in zip(contacts, pat) if a]
@@ -522,9 +541,11 @@ def jitter(original: Motion, final: Motion, active: np.ndarray, contacts, sk: Sk
     mask = sk.dof_mask[bones]
     t = np.flatnonzero(active[1:-1]) + 1
 
+    whole = len(t) == T - 2  # every inner frame active: slices instead of gathers
+
     def acc(m):
-        a = m.angles[:, bones]
-        d2 = (a[t + 1] - 2 * a[t] + a[t - 1])[:, mask]
+        a = m.angles[:, bones][:, mask]  # (T, K)
+        d2 = a[2:] - 2 * a[1:-1] + a[:-2] if whole else a[t + 1] - 2 * a[t] + a[t - 1]
         return np.degrees(np.abs(d2))
 
     ai, ao = acc(original), acc(final)
