@@ -542,10 +542,15 @@ def jitter(original: Motion, final: Motion, active: np.ndarray, contacts, sk: Sk
     t = np.flatnonzero(active[1:-1]) + 1
 
     whole = len(t) == T - 2  # every inner frame active: slices instead of gathers
+    near = None if whole else np.concatenate([t - 1, t, t + 1])
 
     def acc(m):
-        a = m.angles[:, bones][:, mask]  # (T, K)
-        d2 = a[2:] - 2 * a[1:-1] + a[:-2] if whole else a[t + 1] - 2 * a[t] + a[t - 1]
+        if whole:
+            a = m.angles[:, bones][:, mask]  # (T, K)
+            d2 = a[2:] - 2 * a[1:-1] + a[:-2]
+        else:
+            a = m.angles[near][:, bones][:, mask].reshape(3, len(t), -1)  # frames t-1, t, t+1
+            d2 = a[2] - 2 * a[1] + a[0]
         return np.degrees(np.abs(d2))
 
     ai, ao = acc(original), acc(final)
