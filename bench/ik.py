@@ -73,7 +73,7 @@ def reachable(sk, motion, frames, targets, epsilon, starts=6, seed=1):
     return out
 
 
-def timed(fn, repeats=3):
+def timed(fn, repeats=5):
     best, out = np.inf, None
     for _ in range(repeats):
         t0 = time.perf_counter()
