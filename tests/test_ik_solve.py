@@ -171,3 +171,40 @@ def test_bad_chain_and_config_errors(sk02, walk):
         with pytest.raises(ConfigError) as e:
             SolverConfig(**kw)
         assert e.value.key == key
+
+
+@pytest.mark.parametrize("method,damping", [("dls", 2.0), ("dls", 0.0), ("pinv", 2.0)])
+def test_closed_form_three_row_step_matches_the_eigen_decomposition(method, damping, rng, monkeypatch):
+    import importlib
+
+    S = importlib.import_module("retarget.ik.solve")  # the module (retarget.ik.solve is also the function)
+    F, n = 600, 9
+    J = rng.normal(size=(3, n, F)) * 5.0
+    u, v = rng.normal(size=(3, F)), rng.normal(size=(n, F))
+    J[:, :, :100] = 10.0 * u[:, None, :100] * v[None, :, :100]  # rank 1
+    J[2, :, 100:200] = J[0, :, 100:200] - 2.0 * J[1, :, 100:200]  # rank 2
+    J[:, :, 200:250] = 0.0  # every column locked
+    J[2, :, 250:350] = J[0, :, 250:350] + 1e-3 * rng.normal(size=(n, 100))  # near-singular
+    J[:, :, 350:450] *= 0.2  # s_min near the damping band
+    J[:, 4:, 450:500] = 0.0  # few columns left free
+    e = rng.normal(size=(3, F))
+    eigen_frames = []
+    eigh = S._step_eigh
+    monkeypatch.setattr(S, "_step_eigh", lambda J_, *a: (eigen_frames.append(J_.shape[-1]), eigh(J_, *a))[1])
+    S.gram_step(J[..., 500:], e[:, 500:], method, damping)
+    assert not eigen_frames  # well-conditioned frames take the closed form
+    dq, M = S.gram_step(J, e, method, damping, inverse=True)
+    assert 0 < sum(eigen_frames) < F  # rank-deficient ones (pinv) or repeated s_min go through eigh
+    dq_ref, M_ref = eigh(J, e, method, damping, True)
+    # Undamped, an exactly rank-deficient J has a zero eigenvalue known only to rounding
+    # (cut off or not by chance): compare where the pseudo-inverse is well defined.
+    s = np.linalg.eigvalsh(np.einsum("ivf,jvf->fij", J, J))
+    cmp = np.ones(F, bool) if method == "dls" and damping > 0 else s[:, 0] > 1e-10 * s[:, -1]
+    assert cmp[250:].all()
+    # either is accurate to about cond(J J^T) * rounding (undamped near-singular frames: 1e9)
+    tol = 1e-9 + (1e-14 * s[:, -1] / np.maximum(s[:, 0], 1e-300) if not (method == "dls" and damping > 0) else 0.0)
+    tol = np.broadcast_to(tol, (F,))[cmp]
+    rel = np.abs(dq - dq_ref).max(axis=0)[cmp] / (np.abs(dq_ref).max(axis=0)[cmp] + 1e-12)
+    assert (rel <= tol).all()
+    y, y_ref = np.einsum("fij,jf->if", M, e)[:, cmp], np.einsum("fij,jf->if", M_ref, e)[:, cmp]
+    assert (np.abs(y - y_ref).max(axis=0) / (np.abs(y_ref).max(axis=0) + 1e-12) <= tol).all()
