@@ -1,4 +1,4 @@
-"""The batched IK solve: every active frame of a chunk iterated together.
+"""The batched IK solve: the active frames of a working pool iterated together.
 
 Per frame the unknowns are the chain dofs ``q`` (n,), the residual is
 ``e = goal - p_effector`` stacked over the active contacts (3C,), and a step is
@@ -8,15 +8,17 @@ Per frame the unknowns are the chain dofs ``q`` (n,), the residual is
 
 where ``s_min`` is the smallest singular value of ``J`` and ``d`` the base damping: far
 from a singularity DLS is a Gauss-Newton step, near one it is damped smoothly. Both
-come from one batched eigen-decomposition of the Gram matrix ``J J^T`` (3C x 3C).
+come from the Gram matrix ``J J^T`` (3C x 3C): in closed form for one contact (3 x 3,
+see :func:`gram_step`), else through one batched eigen-decomposition.
 After the step every dof is clipped into the range its limit policy allows; a dof
 sitting on a bound whose descent ``J^T e`` points outward is dropped from the next
 Jacobian. Frames stop independently (all contacts within epsilon, and no bone inside a
 ``bone``-mode obstacle); only unconverged frames keep iterating.
 
-Frames are grouped by which contacts are active and solved in chunks of
-``chunk_frames``; each frame starts from its input pose, so results do not depend on
-the chunk size and windows blend in and out through ``ContactTargets.weight``.
+Frames are grouped by which contacts are active; a group is solved through a pool of at
+most ``chunk_frames`` frames that finished frames leave and new ones join. Each frame
+starts from its input pose and is iterated on its own data only, so results do not
+depend on the chunk size and windows blend in and out through ``ContactTargets.weight``.
 """
 
 from __future__ import annotations
@@ -161,7 +163,8 @@ def _step3(J, e, method, damping, inverse):
         need = ~((a0 > 0.0) & (m2 > 0.0) & (m3 > 0.0))
     else:
         # no eigenvalue is cut off where s_min^2 > DIRECT_RCOND s_max^2, which
-        # det > DIRECT_RCOND tr^3 proves (s_min^2 >= det / s_max^4 * s_max^2 >= det / tr^2, s_max^2 <= tr)
+        # det > DIRECT_RCOND tr^3 proves (s_min^2 = det / (s_mid^2 s_max^2) >= det / tr^2
+        # and s_max^2 <= tr); the other frames are checked with the closed-form eigenvalues
         tr = g00 + g11 + g22
         d3 = g00 * (g11 * g22 - g12 * g12) - g01 * (g01 * g22 - g12 * g02) + g02 * (g01 * g12 - g11 * g02)
         need = ~(d3 > DIRECT_RCOND * tr * tr * tr)
