@@ -22,9 +22,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .rotations import OTHER_AXES
 from .skeleton import ROTATION_DOFS, Motion, Skeleton
 
-_OTHER = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
 
 
 class Pose(NamedTuple):
@@ -92,7 +92,7 @@ def _plan(sk: Skeleton) -> _Plan:
     return plan
 
 
-def apply_dof_rotations(h: np.ndarray, steps, cos: np.ndarray, sin: np.ndarray, axes=None) -> None:
+def apply_dof_rotations(h: np.ndarray, steps, cos: np.ndarray, sin: np.ndarray, axes=None, scratch=None) -> None:
     """Right-multiply one bone's running ``G`` by its dof rotations, in place.
 
     h : (3, 3, F) float, ``G^T`` with frames last (row a = column a of G)
@@ -100,15 +100,20 @@ def apply_dof_rotations(h: np.ndarray, steps, cos: np.ndarray, sin: np.ndarray, 
     cos, sin : (D, F) float of every dof's angle
     axes : (D, 3, F) float or None; when given, each dof's world axis (column ``axis`` of
         the running matrix right after its rotation) is stored at its column
+    scratch : two (3, F) float buffers to reuse (a hot loop passes them), or None
     """
+    ta, tb = scratch if scratch is not None else (np.empty(h.shape[1:]), np.empty(h.shape[1:]))
     for k, col in steps:
-        a, b = _OTHER[k]
+        # rows (a, b) <- (c a + s b, c b - s a): the rotation of dof ``col`` about axis k
+        a, b = OTHER_AXES[k]
         c, s = cos[col], sin[col]
-        ra, rb = h[a].copy(), h[b]
-        h[a] *= c
-        h[a] += rb * s
+        ra, rb = h[a], h[b]
+        np.multiply(ra, s, out=ta)
+        np.multiply(rb, s, out=tb)
+        ra *= c
+        ra += tb
         rb *= c
-        rb -= ra * s
+        rb -= ta
         if axes is not None:
             axes[col] = h[k]
 

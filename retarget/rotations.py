@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 AXES = "XYZ"
+#: for each axis k, the other two (a, b) in cyclic order: a rotation about k mixes them
+OTHER_AXES = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
 
 
 def axis_rotation(axis: int, angle) -> np.ndarray:
@@ -22,7 +24,7 @@ def axis_rotation(axis: int, angle) -> np.ndarray:
     angle = np.asanyarray(angle, dtype=np.float64)
     c, s = np.cos(angle), np.sin(angle)
     out = np.zeros(angle.shape + (3, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    i, j = OTHER_AXES[axis]
     out[..., axis, axis] = 1.0
     out[..., i, i] = c
     out[..., j, j] = c

@@ -25,7 +25,7 @@ from typing import Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .errors import ConfigError, choices_text
-from .rotations import axis_rotation, euler_matrix
+from .rotations import OTHER_AXES, axis_rotation, euler_matrix
 from .skeleton import ROTATION_DOFS, Motion, Skeleton
 
 RETARGET_KEYS = ("skeleton", "map", "scale")
@@ -41,7 +41,6 @@ LIMBS = {
 }
 UP_AXIS = 1  # the ASF/AMC world is Y up (CMU); the floor is the plane y = ground
 _CYCLIC = {(0, 1), (1, 2), (2, 0)}
-_OTHER = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
 
 
 # ----------------------------------------------------------------------------- config
@@ -231,7 +230,7 @@ def euler_angles(R: np.ndarray, axes: Sequence[int]) -> tuple[np.ndarray, np.nda
 
 def _fit_one(N: np.ndarray, axis: int) -> np.ndarray:
     """Angle of the rotation about ``axis`` closest to N (max trace of R^T N). N : (..., 3, 3)."""
-    p, q = _OTHER[axis]
+    p, q = OTHER_AXES[axis]
     return np.arctan2(N[..., q, p] - N[..., p, q], N[..., p, p] + N[..., q, q])
 
 
@@ -284,7 +283,7 @@ def dof_angles(R: np.ndarray, axes: Sequence[int], reference: np.ndarray | None 
 
 def _skew(axis: int) -> np.ndarray:
     K = np.zeros((3, 3))
-    p, q = _OTHER[axis]
+    p, q = OTHER_AXES[axis]
     K[q, p], K[p, q] = 1.0, -1.0
     return K
 

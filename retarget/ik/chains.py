@@ -18,8 +18,6 @@ import numpy as np
 from ..kinematics import dof_table
 from ..skeleton import ROTATION_DOFS, Skeleton
 
-_OTHER = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
-
 
 class Problem(NamedTuple):
     """The structure of one IK problem (no per-frame data).

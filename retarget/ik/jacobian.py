@@ -18,9 +18,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import RetargetError
-from ..kinematics import Pose, dof_table, forward_kinematics
+from ..kinematics import Pose, apply_dof_rotations, dof_table, forward_kinematics
 from ..skeleton import Skeleton
-from .chains import _OTHER, Problem, build_problem
+from .chains import Problem, build_problem
 
 
 class ChainPose(NamedTuple):
@@ -87,7 +87,7 @@ def chain_fk(pr: Problem, base: Base, q: np.ndarray) -> ChainPose:
     end = np.empty((B, 3, F))
     axes = np.empty((n, 3, F))
     cos, sin = np.cos(q), np.sin(q)
-    ta, tb = np.empty((3, F)), np.empty((3, F))
+    scratch = np.empty((3, F)), np.empty((3, F))
     nb = 0
     for i in range(B):
         h = H[i]
@@ -99,18 +99,7 @@ def chain_fk(pr: Problem, base: Base, q: np.ndarray) -> ChainPose:
         else:
             np.dot(pr.D[i].T, H[p].reshape(3, 3 * F), out=h.reshape(3, 3 * F))
             start[i] = end[p]
-        for k, col in pr.steps[i]:
-            # rows (a, b) <- (c a + s b, c b - s a): the rotation of dof ``col`` about axis k
-            a, b = _OTHER[k]
-            c, s = cos[col], sin[col]
-            ra, rb = h[a], h[b]
-            np.multiply(ra, s, out=ta)
-            np.multiply(rb, s, out=tb)
-            ra *= c
-            ra += tb
-            rb *= c
-            rb -= ta
-            axes[col] = h[k]
+        apply_dof_rotations(h, pr.steps[i], cos, sin, axes, scratch)
         np.dot(pr.u[i], h.reshape(3, 3 * F), out=end[i].reshape(3 * F))
         end[i] += start[i]
     return ChainPose(H, start, end, axes)
