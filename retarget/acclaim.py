@@ -430,6 +430,11 @@ def parse_amc(text: str, sk: Skeleton, path=None, fps: float = 120.0) -> Motion:
     frame_numbers, frame_lines = [], []
     bone_of, frame_of, line_of, values = [], [], [], []
     t = -1
+
+    def cut(ln: int) -> str:
+        # The last line of a file that does not end in a newline was likely cut short.
+        return " (truncated file?)" if ln == n_lines - 1 and not text.endswith(("\n", "\r")) else ""
+
     for ln in range(i, n_lines):
         line = lines[ln]
         if "#" in line:
@@ -447,9 +452,10 @@ def parse_amc(text: str, sk: Skeleton, path=None, fps: float = 120.0) -> Motion:
             if parts[0].startswith(":"):
                 raise ParseError(path, ln + 1, f"keyword {parts[0]!r} after the first frame")
             hint = " (it has no dofs)" if b is not None else f"; bones with dofs: {', '.join(n for n, d in zip(sk.names, sk.dofs) if d)}"
-            raise ParseError(path, ln + 1, MSG_UNKNOWN_BONE_AMC.format(bone=parts[0], hint=hint))
+            raise ParseError(path, ln + 1, MSG_UNKNOWN_BONE_AMC.format(bone=parts[0], hint=hint) + cut(ln))
         if len(parts) - 1 != counts[b]:
-            raise ParseError(path, ln + 1, MSG_COUNT.format(what=repr(parts[0]), need=counts[b], got=len(parts) - 1))
+            raise ParseError(path, ln + 1, MSG_COUNT.format(what=repr(parts[0]), need=counts[b], got=len(parts) - 1)
+                             + cut(ln))
         values += parts[1:]
         bone_of.append(b)
         frame_of.append(t)

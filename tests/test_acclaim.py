@@ -279,3 +279,10 @@ def test_written_files_get_the_usual_permissions(tmp_path, sk02, walk):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask
+
+
+def test_a_file_cut_mid_line_says_truncated(tmp_path, sk02):
+    cut = cmu_path("02_04.amc").read_bytes()[:50000]
+    (tmp_path / "cut.amc").write_bytes(cut)
+    with pytest.raises(ParseError, match=r"^cut.amc:\d+: .*\(truncated file\?\)$"):
+        read_amc(tmp_path / "cut.amc", sk02)
