@@ -234,3 +234,18 @@ def test_progress_bar_and_plain_lines(capsys):
             bar.update(r)
     err = capsys.readouterr().err
     assert "[1/2] a ok 10 frames 0.5 s" in err and "[2/2] b failed: b.amc:3: bad" in err
+
+
+def test_a_clip_that_now_fails_leaves_no_stale_outputs(tmp_path):
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    for f in ("02.asf", "02_03.amc"):
+        (clips / f).write_bytes(cmu_path(f).read_bytes())
+    job = pipeline(tmp_path, '[[contacts]]\neffector = "lhand"\nstart = "lclavicle"\nframes = [10, 20]\npin = true\n')
+    assert run(job, "--out", tmp_path / "out", "--workers", "1").exit_code == 0
+    clip = tmp_path / "out" / "02_03"
+    assert (clip / "plots" / "error.png").is_file() and (clip / "02_03.amc").is_file()
+    (clips / "02_03.amc").write_text(":FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 0\n")
+    r = run(job, "--out", tmp_path / "out", "--workers", "1")
+    assert r.exit_code == 1
+    assert sorted(p.name for p in clip.iterdir()) == []

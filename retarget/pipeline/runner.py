@@ -187,9 +187,10 @@ def _remove_outputs(out_dir: Path, clip_dir: Path, task: ClipTask) -> None:
     remove_marker(clip_dir)
     for name in (f"{task.name}.amc", "report.json", "pipeline.toml"):
         (clip_dir / name).unlink(missing_ok=True)
-    preview = clip_dir / "preview"
-    if preview.is_dir() and not preview.is_symlink():
-        shutil.rmtree(inside(out_dir, preview))
+    for sub in ("preview", "plots"):
+        folder = clip_dir / sub
+        if folder.is_dir() and not folder.is_symlink():
+            shutil.rmtree(inside(out_dir, folder))
 
 
 # ------------------------------------------------------------------- executors
