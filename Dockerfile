@@ -17,7 +17,10 @@ RUN apt-get update \
       libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libxrender1 libglu1-mesa \
  && rm -rf /var/lib/apt/lists/*
 COPY --from=build /wheels /wheels
-RUN pip install --no-cache-dir /wheels/*.whl && rm -rf /wheels
+# The package is the wheel just built (its [fast] extra adds libigl); hadolint cannot
+# see a version in a wheel path, hence the ignore.
+# hadolint ignore=DL3013
+RUN for w in /wheels/*.whl; do pip install --no-cache-dir "${w}[fast]"; done && rm -rf /wheels
 # Pipelines and the sample data ship in the image; mount your own at /pipelines or /data.
 WORKDIR /app
 COPY pipelines ./pipelines
