@@ -213,3 +213,17 @@ def test_to_trimesh_for_rendering():
         if not isinstance(ob, Plane):
             b = ob.bounds()
             assert np.all(m.bounds[0] >= b[0] - 1e-6) and np.all(m.bounds[1] <= b[1] + 1e-6)
+
+
+def test_auto_engine_without_libigl_runs_the_exact_numpy_engine(monkeypatch, rng):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "igl", None)  # as if the [fast] extra were not installed
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.5)
+    ob = Mesh(m.vertices, m.faces, engine="auto")
+    assert ob.engine_used == "numpy"
+    P = _shell_points(rng, 500, 0.6, 1.6) * 0.5
+    d, _ = ob.clearance(P)
+    assert np.max(np.abs(d + trimesh.proximity.signed_distance(m, P))) < 1e-6
+    with pytest.raises(ImportError, match="libigl"):
+        Mesh(m.vertices, m.faces, engine="igl").clearance(P[:3])
