@@ -12,13 +12,16 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import importlib
 import math
 import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .. import contacts as contacts_mod
+from .. import feet as feet_mod
+from .. import obstacles as obstacles_mod
+from .. import transfer as transfer_mod
 from ..errors import ConfigError, RetargetError
 from ..ik.config import SolverConfig
 from ..stability import StabilityConfig
@@ -28,20 +31,6 @@ TABLE_SECTIONS = ("input", "solver", "stability", "feet", "retarget", "render")
 ARRAY_SECTIONS = ("contacts", "obstacles")
 # Keys that hold file paths, per section: resolved against the pipeline file's folder.
 PATH_KEYS = {"contacts": ("target_file",), "obstacles": ("mesh",), "retarget": ("skeleton",)}
-
-
-def optional_module(name: str):
-    """A sibling module built by another part of the project, or None while it is absent.
-
-    Only the module's own absence counts as absent: an ImportError raised inside it
-    (a bug, a missing dependency) propagates.
-    """
-    try:
-        return importlib.import_module(name)
-    except ModuleNotFoundError as e:
-        if e.name is not None and (name == e.name or name.startswith(e.name + ".")):
-            return None
-        raise
 
 
 @dataclass(frozen=True)
@@ -121,9 +110,9 @@ class PipelineConfig:
         return copy.deepcopy(list(self.obstacles))
 
     @property
-    def needs_solver(self) -> bool:
-        """True when some stage gives the IK solver work (contacts, feet or obstacles)."""
-        return bool(self.contacts or self.obstacles or (self.feet is not None and getattr(self.feet, "enabled", False)))
+    def feet_on(self) -> bool:
+        """True when ``[feet]`` asks for foot-plant cleanup."""
+        return self.feet is not None and self.feet.enabled
 
 
 # ------------------------------------------------------------------- type checks
@@ -282,16 +271,14 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
 
     feet = None
     if "feet" in raw:
-        mod = _require("retarget.feet", "feet", path)
         try:
-            feet = mod.FeetConfig.from_table(raw["feet"])
+            feet = feet_mod.FeetConfig.from_table(raw["feet"])
         except ConfigError as e:
             raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
     retarget = None
     if "retarget" in raw:
-        mod = _require("retarget.transfer", "retarget", path)
         try:
-            retarget = mod.RetargetConfig.from_table(raw["retarget"], base)
+            retarget = transfer_mod.RetargetConfig.from_table(raw["retarget"], base)
         except ConfigError as e:
             raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
 
@@ -300,38 +287,25 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
         stability=stability, render=render, contacts=tuple(contacts), obstacles=tuple(obstacles),
         feet=feet, retarget=retarget, raw=raw,
     )
-    if cfg.needs_solver:
-        for mod, fn in (("retarget.ik", "solve"), ("retarget.stability", "check")):
-            if not hasattr(optional_module(mod), fn):
-                raise ConfigError("contacts" if contacts else "feet" if feet else "obstacles",
-                                  f"this stage needs {mod}.{fn}, which is not installed", path=path)
-    if render.enabled and optional_module("retarget.render") is None:
-        raise ConfigError("render.enabled", "previews need retarget.render, which is not installed; "
-                                            "set enabled = false", path=path)
     if obstacles:
-        _require("retarget.obstacles", "obstacles", path)
         build_obstacles(cfg)  # loads every mesh once: a bad file fails here, before any clip
     if contacts:
-        _require("retarget.contacts", "contacts", path)
+        # keys, types and target files now; bones once the skeletons are known
+        try:
+            contacts_mod.validate_contacts(cfg.contact_tables(), None, base)
+        except ConfigError as e:
+            raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
     return cfg
-
-
-def _require(module: str, section: str, path):
-    mod = optional_module(module)
-    if mod is None:
-        raise ConfigError(section, f"[{section}] needs {module}, which is not installed", path=path)
-    return mod
 
 
 def build_obstacles(cfg: PipelineConfig) -> tuple:
     """The ``[[obstacles]]`` entries as Obstacle objects (metres, world)."""
     if not cfg.obstacles:
         return ()
-    mod = importlib.import_module("retarget.obstacles")
     out = []
     for i, t in enumerate(cfg.obstacle_tables()):
         try:
-            out.append(mod.obstacle_from_config(t, Path(cfg.base_dir), i))
+            out.append(obstacles_mod.obstacle_from_config(t, Path(cfg.base_dir), i))
         except ConfigError as e:
             raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
     return tuple(out)
@@ -346,14 +320,12 @@ def validate_for_skeletons(cfg: PipelineConfig, skeletons) -> None:
     """
     for sk in skeletons:
         if cfg.contacts:
-            mod = importlib.import_module("retarget.contacts")
             try:
-                mod.validate_contacts(cfg.contact_tables(), sk, Path(cfg.base_dir))
+                contacts_mod.validate_contacts(cfg.contact_tables(), sk, Path(cfg.base_dir))
             except ConfigError as e:
                 raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
-        feet = cfg.feet
-        if feet is not None and getattr(feet, "enabled", False):
-            _check_feet(cfg, feet, sk)
+        if cfg.feet_on:
+            _check_feet(cfg, cfg.feet, sk)
 
 
 def _check_feet(cfg, feet, sk) -> None:
@@ -373,5 +345,5 @@ def file_sha256(path) -> str:
 
 __all__ = [
     "InputConfig", "RenderConfig", "PipelineConfig", "load_pipeline", "config_from_dict",
-    "validate_for_skeletons", "build_obstacles", "optional_module", "file_sha256", "RetargetError",
+    "validate_for_skeletons", "build_obstacles", "file_sha256", "RetargetError",
 ]

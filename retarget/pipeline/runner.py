@@ -21,7 +21,8 @@ from typing import Callable, Iterable, Iterator
 
 from ..errors import ConfigError, ParseError, RetargetError
 from . import stages
-from .config import PipelineConfig, load_pipeline, optional_module, validate_for_skeletons
+from .. import report_html
+from .config import PipelineConfig, load_pipeline, validate_for_skeletons
 from .outputs import (MARKER, input_digests, inside, read_marker, remove_marker, safe_name,
                       write_json, write_marker)
 from .stages import ClipTask
@@ -338,9 +339,7 @@ def run_job(job: Job, out, workers: int | None = None, scheduler: str | None = N
     results.sort(key=lambda s: s["clip"])
     seconds = time.perf_counter() - t0
     write_summary(out, job, results, seconds, workers=None if scheduler else workers, scheduler=scheduler)
-    report_html = optional_module("retarget.report_html")
-    if report_html is not None and hasattr(report_html, "write_index"):
-        report_html.write_index(out)
+    report_html.write_index(out)
     return JobResult(str(out), tuple(results), seconds)
 
 

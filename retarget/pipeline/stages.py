@@ -17,7 +17,6 @@ returns for frames without an active contact -- and every frame is "free".
 
 from __future__ import annotations
 
-import importlib
 import shutil
 import time
 from dataclasses import dataclass, field, replace
@@ -27,7 +26,10 @@ import numpy as np
 
 from ..acclaim import atomic_write_text, format_amc, read_amc, read_asf, representable
 from ..skeleton import Motion, Skeleton
-from .config import PipelineConfig, build_obstacles, optional_module
+from .. import contacts as contacts_mod
+from .. import feet as feet_mod
+from .. import ik, render as render_mod, report_html, stability, transfer
+from .config import PipelineConfig, build_obstacles
 from ..acclaim import atomic_write_bytes
 from .outputs import dumps_toml, inside, report_bytes, resolved_dict
 
@@ -121,25 +123,22 @@ def load(task: ClipTask, cfg: PipelineConfig) -> Loaded:
     motion = read_amc(task.amc, sk, fps=cfg.input.fps)
     out_sk, out_motion, info, used, plants = sk, motion, {}, task.asf, None
     if cfg.retarget is not None:
-        transfer = importlib.import_module("retarget.transfer")
         used = str(cfg.retarget.skeleton)
         out_sk = read_skeleton(used, cfg, override=False)
-        feet_on = cfg.feet is not None and getattr(cfg.feet, "enabled", False)
         ground, up, source_plants = 0.0, 1, []
-        if feet_on:
+        if cfg.feet_on:
             # Plants are a property of the performance: detect them on the clip as
             # captured, then move them onto the target (scaled, on its floor).
-            feet = importlib.import_module("retarget.feet")
             up = cfg.feet.up
-            _, ground, _ = feet.detect_plants(sk, motion, cfg.feet)
-            source_plants = feet.foot_contacts(sk, motion, cfg.feet)
+            _, ground, _ = feet_mod.detect_plants(sk, motion, cfg.feet)
+            source_plants = feet_mod.foot_contacts(sk, motion, cfg.feet)
         moved = transfer.transfer(sk, motion, out_sk, names=cfg.retarget.map, scale=cfg.retarget.scale,
                                   ground_m=ground, up_axis=up)
         out_motion = moved.motion
         info = transfer.transfer_report(sk, out_sk, moved, cfg.retarget.map)
-        if feet_on:
+        if cfg.feet_on:
             plants = tuple(transfer.move_contacts(source_plants, sk, out_sk, moved.source_of, moved.scale, ground, up))
-            info["foot_skate_source_m"] = feet.foot_skate(sk, motion, source_plants, up_axis=cfg.feet.up_axis)["total_m"]
+            info["foot_skate_source_m"] = feet_mod.foot_skate(sk, motion, source_plants, up_axis=cfg.feet.up_axis)["total_m"]
     return Loaded(task, out_sk, out_motion, sk, motion, used, info, time.perf_counter() - t0, plants)
 
 
@@ -161,15 +160,13 @@ def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
     t0 = time.perf_counter()
     contacts = ()
     if cfg.contacts:
-        mod = importlib.import_module("retarget.contacts")
-        contacts = tuple(mod.contacts_from_config(cfg.contact_tables(), loaded.skeleton, loaded.motion,
+        contacts = tuple(contacts_mod.contacts_from_config(cfg.contact_tables(), loaded.skeleton, loaded.motion,
                                                   Path(cfg.base_dir), clip=loaded.task.name))
     plants = ()
     if loaded.plants is not None:
         plants = loaded.plants
-    elif cfg.feet is not None and getattr(cfg.feet, "enabled", False):
-        feet = importlib.import_module("retarget.feet")
-        plants = tuple(feet.foot_contacts(loaded.skeleton, loaded.motion, cfg.feet))
+    elif cfg.feet_on:
+        plants = tuple(feet_mod.foot_contacts(loaded.skeleton, loaded.motion, cfg.feet))
     return Targets(loaded, contacts, plants, _obstacles(cfg), time.perf_counter() - t0)
 
 
@@ -191,7 +188,6 @@ def solve(tg: Targets, cfg: PipelineConfig) -> Solved:
     loaded = tg.loaded
     if not (tg.all_contacts or tg.obstacles):
         return Solved(tg, None, time.perf_counter() - t0)
-    ik = importlib.import_module("retarget.ik")
     sol = ik.solve(loaded.skeleton, loaded.motion, list(tg.all_contacts), cfg.solver, obstacles=tg.obstacles)
     sol = replace(sol, motion=_keep_exact(sol.motion, loaded.motion))
     return Solved(tg, sol, time.perf_counter() - t0)
@@ -204,7 +200,6 @@ def check(solved: Solved, cfg: PipelineConfig) -> Result:
     tg = solved.targets
     loaded = tg.loaded
     T = loaded.motion.n_frames
-    stability = importlib.import_module("retarget.stability")
     if solved.solution is None:
         # Nothing was solved: every frame is free and the motion is the input exactly.
         checked = stability.Checked(
@@ -220,11 +215,10 @@ def check(solved: Solved, cfg: PipelineConfig) -> Result:
             checked = replace(checked, motion=final)
     feet = {}
     if tg.plants:
-        mod = importlib.import_module("retarget.feet")
         up = cfg.feet.up_axis
         feet = {"plants": len(tg.plants),
-                "skate_before": mod.foot_skate(loaded.skeleton, loaded.motion, list(tg.plants), up_axis=up),
-                "skate_after": mod.foot_skate(loaded.skeleton, checked.motion, list(tg.plants), up_axis=up)}
+                "skate_before": feet_mod.foot_skate(loaded.skeleton, loaded.motion, list(tg.plants), up_axis=up),
+                "skate_after": feet_mod.foot_skate(loaded.skeleton, checked.motion, list(tg.plants), up_axis=up)}
     return Result(tg, checked, feet, time.perf_counter() - t0)
 
 
@@ -233,14 +227,13 @@ def render(result: Result, cfg: PipelineConfig, clip_dir: Path) -> list[Path]:
     """Offscreen previews into ``clip_dir/preview`` (nothing when [render] is off)."""
     if not cfg.render.enabled:
         return []
-    mod = optional_module("retarget.render")
     preview = inside(clip_dir, Path(clip_dir) / "preview")
     if preview.exists():
         shutil.rmtree(preview)  # a rerun must not leave frames of an older configuration
     tg = result.targets
     ck = result.checked
-    mod.configure_backend()  # PYOPENGL_PLATFORM: the user's choice, else the default (before pyrender loads)
-    paths = mod.render_preview(
+    render_mod.configure_backend()  # PYOPENGL_PLATFORM: the user's choice, else the default (before pyrender loads)
+    paths = render_mod.render_preview(
         tg.loaded.skeleton, ck.motion, preview, every=cfg.render.every, size=tuple(cfg.render.size),
         video=cfg.render.video, obstacles=tg.obstacles, contacts=tg.contacts, status=ck.status,
         feet=tg.plants, compare=tg.loaded.motion, epsilon=cfg.solver.epsilon,
@@ -297,12 +290,9 @@ def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | 
     atomic_write_text(amc, format_amc(result.motion, result.targets.loaded.skeleton))
     rep = report(result, seconds)
     atomic_write_bytes(inside(clip_dir, clip_dir / "report.json"), report_bytes(rep))
-    plots = []
-    report_html = optional_module("retarget.report_html")
-    if report_html is not None:
-        # Per-clip plots for OUT/index.html are drawn here, in the clip's worker, so the
-        # index at the end of the job only assembles the page.
-        plots = [str(p.relative_to(clip_dir)) for p in report_html.write_plots(clip_dir, rep)]
+    # Per-clip plots for OUT/index.html are drawn here, in the clip's worker, so the
+    # index at the end of the job only assembles the page.
+    plots = [str(p.relative_to(clip_dir)) for p in report_html.write_plots(clip_dir, rep)]
     resolved = resolved_dict(cfg, task.amc, task.asf, relative_to=clip_dir.resolve())
     atomic_write_text(inside(clip_dir, clip_dir / "pipeline.toml"),
                       "# the resolved configuration that produced this clip (retarget run)\n" + dumps_toml(resolved))
