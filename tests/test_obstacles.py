@@ -125,12 +125,10 @@ def test_mesh_matches_trimesh_within_1e6(engine, rng):
 
 
 def test_mesh_on_non_convex_table_matches_trimesh(rng):
-    top = trimesh.creation.box(extents=(0.9, 0.04, 0.6))
-    top.apply_translation((0.2, 0.74, 0.65))
-    legs = [trimesh.creation.box(extents=(0.04, 0.72, 0.04)) for _ in range(4)]
-    for leg, (x, z) in zip(legs, [(-0.2, 0.4), (0.6, 0.4), (-0.2, 0.9), (0.6, 0.9)]):
-        leg.apply_translation((x, 0.36, z))
-    table = trimesh.util.concatenate([top] + legs)
+    from tests.conftest import ROOT
+
+    # The sample table (data/make_sample.py): a 4 cm top at y = 0.74 on four 4 cm legs.
+    table = trimesh.load(ROOT / "data" / "obstacles" / "table.obj", force="mesh")
     ob = from_trimesh(table, name="table")
     P = rng.uniform([-0.5, -0.1, 0.1], [0.9, 1.0, 1.2], size=(2000, 3))
     P = np.concatenate([P, [[0.2, 0.74, 0.65], [-0.2, 0.3, 0.4]]])  # two inside points
