@@ -55,3 +55,8 @@ def test_bad_frames_option_is_usage_error(tmp_path):
     r = runner.invoke(app, ["fk", str(cmu_path("02.asf")), str(cmu_path("02_01.amc")), "-o", str(tmp_path / "x.npz"),
                             "--frames", "0,400"])
     assert r.exit_code == 2 and "frame 400 is outside the clip (0..342)" in r.output
+
+
+def test_help_texts_keep_their_brackets():
+    out = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"}).output
+    assert "overrides [input] clips" in out and "[default: CPU count]" in out

@@ -12,6 +12,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts say [input] and [default: ...] literally
 )
 app.command("inspect")(inspect_fk.inspect)
 app.command("fk")(inspect_fk.fk)
