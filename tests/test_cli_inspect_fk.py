@@ -58,5 +58,5 @@ def test_bad_frames_option_is_usage_error(tmp_path):
 
 
 def test_help_texts_keep_their_brackets():
-    out = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"}).output
+    out = " ".join(runner.invoke(app, ["run", "--help"]).output.split())  # unwrap
     assert "overrides [input] clips" in out and "[default: CPU count]" in out
