@@ -172,10 +172,15 @@ def make_reach(sk: Skeleton, frames: int = 240) -> Motion:
     ang[:, sk.bone("rradius"), 0] = np.deg2rad(15)
     ang[:, sk.bone("lowerback"), 0] = np.deg2rad(8 * s)
     ang[:, sk.bone("thorax"), 1] = np.deg2rad(-6 * s)
-    # Legs: straight stance, a little knee give at full reach.
+    # Legs: straight stance, a little knee give at full reach, feet kept flat.
     for side in "lr":
         ang[:, sk.bone(side + "tibia"), 0] = np.deg2rad(4 + 4 * s)
         ang[:, sk.bone(side + "femur"), 0] = np.deg2rad(-2 - 2 * s)
+        ang[:, sk.bone(side + "foot"), 0] = -(ang[:, sk.bone(side + "tibia"), 0] + ang[:, sk.bone(side + "femur"), 0])
+    # Stand on the floor: the lowest foot point 1 cm up on every frame, as in the walk.
+    feet = [sk.bone(n) for n in ("lfoot", "ltoes", "rfoot", "rtoes")]
+    low = (motion_fk(sk, Motion(root, ang)).end[:, feet, 1] * M_PER_UNIT).min(axis=1)
+    root[:, 1] -= (low - 0.01) / M_PER_UNIT
     return _motion(sk, root, ang)
 
 
