@@ -77,3 +77,20 @@ def test_clearance_samples_along_the_whole_bone(sk02, walk):
     assert c[0, 0] < -0.019 - BONE_RADIUS_M
     ends = np.array([p.start[0, h], p.end[0, h]]) * sk02.metres_per_unit
     assert (ball.clearance(ends)[0] > 0.05).all()
+
+
+@pytest.mark.parametrize("threshold", [0.05, 0.1])
+def test_obstacle_within_threshold_of_an_easy_solution_does_not_block_convergence(sk02, case, threshold):
+    # A ball beside the elbow: the input and the obstacle-free solution are clear of it,
+    # but closer than the threshold, so the secondary task is active on every frame. It
+    # has to stay in the contacts' null space (the damped DLS inverse is not a projector
+    # near a stretched arm) and must not keep trading contact error for margin.
+    motion, frames, ct, elbow = case
+    ball = Sphere(elbow + [0.0, 0.0, -0.1], 0.03, threshold=threshold)
+    free = solve(sk02, motion, ct, SolverConfig())
+    assert (active_clearance(sk02, motion, ct, [ball])[frames] > 0).all()
+    c_free = active_clearance(sk02, free.motion, ct, [ball])[frames]
+    assert (c_free > 0).all() and c_free.min() < threshold
+    b = solve(sk02, motion, ct, SolverConfig(), [ball])
+    assert b.converged[frames].all() and b.error_m[frames].max() <= 0.001
+    assert (b.min_clearance_m[frames] >= 0).all()

@@ -13,7 +13,9 @@ see :func:`gram_step`), else through one batched eigen-decomposition.
 After the step every dof is clipped into the range its limit policy allows; a dof
 sitting on a bound whose descent ``J^T e`` points outward is dropped from the next
 Jacobian. Frames stop independently (all contacts within epsilon, and no bone inside a
-``bone``-mode obstacle); only unconverged frames keep iterating.
+``bone``-mode obstacle); only unconverged frames keep iterating. ``bone``-mode obstacles
+add a secondary step in the exact (SVD) null space of the contact rows, over the dofs
+off their bounds, shortened to stay within the limits (see :func:`_nullspace_step`).
 
 Frames are grouped by which contacts are active; a group is solved through a pool of at
 most ``chunk_frames`` frames that finished frames leave and new ones join. Each frame
@@ -51,6 +53,13 @@ GAP_FRACTION = 1e-4
 #: one-contact pinv steps: a frame with s_min^2 <= DIRECT_RCOND s_max^2 goes through the
 #: eigen-decomposition (where the cut-off RCOND may apply)
 DIRECT_RCOND = 1e-6
+#: "bone" obstacles: every iteration a frame's pose is clear (no penetration) while its
+#: contacts are not yet reached, the secondary task's target clearance shrinks by this
+#: factor (from the obstacle's threshold down to FADE_FLOOR of it), so a margin the
+#: null space cannot reach stops trading contact error for clearance
+FADE = 0.7
+FADE_FLOOR = 0.2
+FADE_AFTER = 4
 #: frames join the working pool once this fraction of chunk_frames is free (or all the rest fit)
 ADMIT_FRACTION = 0.25
 
@@ -204,17 +213,33 @@ def _step3(J, e, method, damping, inverse):
     return dq, M
 
 
-def _nullspace_step(J, M, Jo, eo, dq1, damping):
-    """Secondary task in the contacts' null space (task priority, damped).
+def _nullspace_step(J, Jo, eo, dq1, damping, movable=None):
+    """Secondary task in the exact null space of the contacts (task priority, damped).
 
-    J : (m, n, F); M : (F, m, m) with ``J^+ = J^T M``; Jo : (K, n, F) obstacle rows;
-    eo : (K, F) [file units]; dq1 : (n, F)
-    returns : dq2 (n, F)
+    J : (m, n, F) the contact rows (columns of dropped dofs zeroed); Jo : (K, n, F)
+    obstacle rows; eo : (K, F) [file units]; dq1 : (n, F) the contact step;
+    damping [file units]; movable : (n, F) bool, the dofs the secondary step may use
+        (None: all); the others get exactly 0
+    returns : dq2 (n, F) [rad], with ``J dq2 = 0`` to rounding
+
+    The projector ``N = I - V V^T`` comes from the SVD of ``J`` (singular values below
+    RCOND of the largest are null directions), not from the damped DLS inverse: with
+    ``J^+ = J^T (J J^T + l^2 I)^-1`` the product ``J N = l^2 (J J^T + l^2 I)^-1 J`` is
+    far from zero along the weak direction of a nearly stretched chain, and the
+    "secondary" step then moved the effector by up to a centimetre per iteration.
     """
     Jf = J.transpose(2, 0, 1)  # (F, m, n)
-    P = Jf.transpose(0, 2, 1) @ M  # (F, n, m) J^+
     n = Jf.shape[2]
-    N = np.eye(n)[None] - P @ Jf  # (F, n, n)
+    D = np.broadcast_to(np.eye(n)[None], (Jf.shape[0], n, n))
+    if movable is not None:
+        mv = movable.T[:, None, :]  # (F, 1, n)
+        Jf = Jf * mv
+        D = D * mv
+    # null space of J restricted to the movable columns: N = D - V^T V
+    _, sv, Vh = np.linalg.svd(Jf, full_matrices=False)  # sv (F, k) descending, Vh (F, k, n)
+    keep = sv > RCOND * np.maximum(sv[:, :1], 1e-300)
+    V = Vh * keep[..., None]
+    N = D - V.transpose(0, 2, 1) @ V  # (F, n, n)
     Jof = Jo.transpose(2, 0, 1)  # (F, K, n)
     Jt = Jof @ N
     r = eo.T - np.einsum("fkn,nf->fk", Jof, dq1)
@@ -227,8 +252,9 @@ class _Pool:
     """Per-frame state of the frames being iterated; frames on the last axis of every array.
 
     x : (6, n, F) float [rad], rows q, lo, hi, best_q, lo + ON_BOUND_RAD, hi - ON_BOUND_RAD
-    s : (3, F) float, best score, error of the best iterate [m], stall reference score
-        (the largest float until the first evaluation)
+    s : (4, F) float, best score, error of the best iterate [m], stall reference score
+        (the largest float until the first evaluation), fraction of each obstacle's
+        threshold the "bone" secondary task aims for (1 at the start, see FADE)
     i : (4, F) int, index into the frames being solved, iterations done, iteration of
         the best iterate, iteration of the stall reference
     pts : (C + S, 3, F) float [file units], each contact's goal, then each base slot's start
@@ -292,9 +318,10 @@ def _admit(sk, pr, pre, motion, frames, gid, contacts, rows, cfg) -> _Pool:
     best_q[...] = q
     np.add(lo, ON_BOUND_RAD, out=lo_on)
     np.subtract(hi, ON_BOUND_RAD, out=hi_on)
-    s = np.empty((3, F))
+    s = np.empty((4, F))
     s[:2] = np.inf
     s[2] = np.finfo(np.float64).max
+    s[3] = 1.0
     i = np.zeros((4, F), dtype=np.int64)
     i[0] = gid
     return _Pool(x, s, i, pts, base_H)
@@ -337,7 +364,7 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
         if st is None or st.size == 0:
             break
         q, lo, hi, best_q, lo_on, hi_on = st.x
-        best, best_err, ref = st.s
+        best, best_err, ref, fade = st.s
         it, ref_it = st.i[1], st.i[3]
         fk = chain_fk(pr, Base(st.base_H, st.pts[C:]), q)
         resid = st.pts[:C] - fk.end[pr.effector_slot]  # (C, 3, F)
@@ -361,6 +388,9 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
         if bone_obs:
             bone_pen = np.maximum(-tasks.min_clearance(bone_obs, fk.start[chain_slots], fk.end[chain_slots], mpu), 0.0)
             ok &= bone_pen <= 0.0
+            # clear but not there yet: aim for less margin from now on
+            fading = (bone_pen <= 0.0) & ~ok & (it >= FADE_AFTER)
+            np.copyto(fade, np.maximum(fade * FADE, FADE_FLOOR), where=fading)
         finite = np.isfinite(err) & np.isfinite(q).all(axis=0)
         ok &= finite
         score = np.where(finite, score, np.inf)
@@ -386,6 +416,7 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
             if not len(keep):
                 continue
             q, lo, hi, best_q, lo_on, hi_on = st.x
+            fade = st.s[3]
             fk = fk._replace(H=None, start=fk.start[..., keep], end=fk.end[..., keep], axes=fk.axes[..., keep])
             aim = aim[..., keep]
         Jm = contact_jacobian(pr, fk)  # (3C, n, F)
@@ -397,7 +428,7 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
         if held is not None:
             free &= held
         Jm *= free[None]
-        dq, M = gram_step(Jm, e, cfg.method, damp_u, inverse=bool(bone_obs))
+        dq, _ = gram_step(Jm, e, cfg.method, damp_u)
         # A free dof on a bound that the step still pushes outward is dropped too, and
         # those frames' steps redone (one active-set pass).
         out = ((at_lo & (dq < 0)) | (at_hi & (dq > 0))) & free
@@ -405,27 +436,50 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
             redo = np.flatnonzero(out.any(axis=0))
             free[:, redo] &= ~out[:, redo]
             Jr = Jm[..., redo] * free[None, :, redo]
-            dq_r, M_r = gram_step(Jr, e[:, redo], cfg.method, damp_u, inverse=bool(bone_obs))
+            dq_r, _ = gram_step(Jr, e[:, redo], cfg.method, damp_u)
             Jm[..., redo], dq[:, redo] = Jr, dq_r
-            if bone_obs:
-                M[redo] = M_r
+        dq2 = sub = None
         if bone_obs:
             cl = tasks.closest_per_bone(bone_obs, fk.start[chain_slots], fk.end[chain_slots], mpu)
-            act = cl.violation > 0
-            if act.any():
-                Jp = point_jacobian(pr, fk, chain_slots, cl.point)  # (K, 3, n, F)
-                Jo = np.einsum("kaf,kanf->knf", cl.normal, Jp) * (act[:, None] & free[None])
-                eo = np.where(act, cl.violation, 0.0) / mpu
-                dq = dq + _nullspace_step(Jm, M, Jo, eo, dq, damp_u)
+            # the faded target clearance: violation = fade * threshold - dist
+            viol = cl.violation - (1.0 - fade) * (cl.violation + cl.dist)
+            sub = np.flatnonzero((viol > 0).any(axis=0))
+            if len(sub):
+                act = viol[:, sub] > 0
+                fs = free[:, sub] & ~(at_lo[:, sub] | at_hi[:, sub])  # dofs the secondary may move
+                fks = fk._replace(H=None, start=fk.start[..., sub], end=fk.end[..., sub], axes=fk.axes[..., sub])
+                Jp = point_jacobian(pr, fks, chain_slots, cl.point[..., sub])  # (K, 3, n, F')
+                Jo = np.einsum("kaf,kanf->knf", cl.normal[..., sub], Jp) * (act[:, None] & fs[None])
+                eo = np.where(act, viol[:, sub], 0.0) / mpu
+                dq2 = _nullspace_step(Jm[..., sub], Jo, eo, dq[:, sub], damp_u, fs)
         if cfg.step != 1.0:
             dq *= cfg.step
+            if dq2 is not None:
+                dq2 *= cfg.step
         # trust region: no dof moves more than MAX_STEP_RAD
-        big = np.abs(dq).max(axis=0)
+        if dq2 is None:
+            big = np.abs(dq).max(axis=0)
+        else:
+            tot = dq.copy()
+            tot[:, sub] += dq2
+            big = np.abs(tot).max(axis=0)
         if big.max() > MAX_STEP_RAD:
-            dq *= np.minimum(MAX_STEP_RAD / np.maximum(big, 1e-300), 1.0)
+            cut = np.minimum(MAX_STEP_RAD / np.maximum(big, 1e-300), 1.0)
+            dq *= cut
+            if dq2 is not None:
+                dq2 *= cut[sub]
         q += dq
         np.maximum(q, lo, out=q)  # = np.clip(q + dq, lo, hi)
         np.minimum(q, hi, out=q)
+        if dq2 is not None:
+            # the secondary step is shortened (not clipped) to stay within the limits, so
+            # it stays in the contacts' null space
+            qs = q[:, sub]
+            room = np.where(dq2 > 0, hi[:, sub] - qs, np.where(dq2 < 0, lo[:, sub] - qs, np.inf))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                frac = np.where(dq2 != 0, room / np.where(dq2 != 0, dq2, 1.0), np.inf)
+            qs += dq2 * np.clip(frac.min(axis=0), 0.0, 1.0)
+            q[:, sub] = np.clip(qs, lo[:, sub], hi[:, sub])
         st.i[1] += 1
     # A frame ends at its best iterate; report its error and iteration count.
     out_ok &= out_err <= eps

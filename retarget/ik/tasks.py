@@ -7,7 +7,8 @@ bone passing through a small obstacle is seen, not only bone centres.
 ``seed`` mode (the seed report): ``repulse = normal * (threshold - dist)`` is added to
 each contact's goal, from the most violating point of that contact's chain.
 ``bone`` mode: each chain bone's most violating point becomes a secondary task row
-``normal^T J_point dq = threshold - dist``, solved in the null space of the contacts.
+``normal^T J_point dq = threshold - dist``, solved in the exact null space of the
+contacts (the target margin fades once a frame is clear; see retarget.ik.solve).
 """
 
 from __future__ import annotations
