@@ -148,13 +148,12 @@ enabled = true
 def test_reach_avoid_needs_its_obstacle(tmp_path):
     """The shipped reach_avoid job really avoids: without the ball's repulsion the solved
     arm would enter the ball; with it, no frame penetrates (checked in the run test)."""
-    from retarget.ik import solve
+    from retarget.ik import solve as ik_solve
     from retarget.obstacles import motion_bone_clearance
-    from retarget.pipeline import prepare
 
     job = prepare(ROOT / "pipelines" / "reach_avoid.toml")
     tg = targets(load(job.tasks[0], job.config), job.config)
     ball = [o for o in tg.obstacles if o.name == "ball"]
-    free = solve(tg.loaded.skeleton, tg.loaded.motion, list(tg.contacts), job.config.solver)
+    free = ik_solve(tg.loaded.skeleton, tg.loaded.motion, list(tg.contacts), job.config.solver)
     assert motion_bone_clearance(tg.loaded.skeleton, free.motion, ball).clearance.min() < 0
     assert motion_bone_clearance(tg.loaded.skeleton, tg.loaded.motion, ball).clearance.min() > 0
