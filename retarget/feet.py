@@ -177,8 +177,13 @@ def detect_plants(sk, motion, config: FeetConfig):
 
 def foot_contacts(sk, motion, config: FeetConfig) -> list[ContactTargets]:
     """Detected plants as pinned ContactTargets with blend weights (empty when disabled)."""
+    return plant_contacts(sk, motion, config)[0]
+
+
+def plant_contacts(sk, motion, config: FeetConfig) -> tuple[list[ContactTargets], float]:
+    """:func:`foot_contacts` and the ground height [m] they were detected against."""
     if not config.enabled:
-        return []
+        return [], 0.0
     plants, ground, P = detect_plants(sk, motion, config)
     T = motion.n_frames
     up = config.up
@@ -203,7 +208,7 @@ def foot_contacts(sk, motion, config: FeetConfig) -> list[ContactTargets]:
             out.append(ContactTargets(config.feet[f], config.start[f], frames,
                                       np.broadcast_to(pos, (len(frames), 3)).copy(),
                                       None if B == 0 else w, name))
-    return out
+    return out, ground
 
 
 def foot_skate(sk, motion, plants, up_axis: str = "y") -> dict:

@@ -562,6 +562,28 @@ def contact_errors(sk: Skeleton, motion: Motion, contacts: Sequence) -> list[dic
     return rows
 
 
+def transfer_with_plants(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: RetargetConfig,
+                         feet_config=None) -> tuple:
+    """:func:`transfer`, plus (with ``feet_config.enabled``) the foot plants of the SOURCE clip.
+
+    Plants are a property of the performance, so they are detected on the clip as captured
+    (``retarget.feet``), and the root path is scaled about their floor; then they are moved
+    into the target world (:func:`move_contacts`).
+
+    returns : (Transfer, source plants, target plants, ground [m]); no plants without feet
+    """
+    plants_src, ground = [], 0.0
+    up = feet_config.up if feet_config is not None else UP_AXIS
+    if feet_config is not None and feet_config.enabled:
+        from . import feet
+
+        feet_config.check_skeleton(src_sk)
+        plants_src, ground = feet.plant_contacts(src_sk, motion, feet_config)
+    result = transfer(src_sk, motion, dst_sk, config.map, config.scale, ground_m=ground, up_axis=up)
+    plants = move_contacts(plants_src, src_sk, dst_sk, result.source_of, result.scale, ground, up)
+    return result, plants_src, plants, ground
+
+
 def retarget_clip(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: RetargetConfig,
                   feet_config=None, solver_config=None, *, contacts: Sequence = (), obstacles: Sequence = ()
                   ) -> Retargeted:
@@ -583,16 +605,9 @@ def retarget_clip(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: Re
         "min_foot_height_all_frames_m" (the same feet on every frame), "converged_frames",
         "active_frames"}
     """
-    feet_on = feet_config is not None and getattr(feet_config, "enabled", False)
-    up = getattr(feet_config, "up", UP_AXIS) if feet_config is not None else UP_AXIS
-    plants_src, ground = [], 0.0
-    if feet_on:
-        from . import feet
-
-        feet_config.check_skeleton(src_sk)
-        _, ground, _ = feet.detect_plants(src_sk, motion, feet_config)
-        plants_src = feet.foot_contacts(src_sk, motion, feet_config)
-    result = transfer(src_sk, motion, dst_sk, config.map, config.scale, ground_m=ground, up_axis=up)
+    feet_on = feet_config is not None and feet_config.enabled
+    up = feet_config.up if feet_config is not None else UP_AXIS
+    result, plants_src, plants, ground = transfer_with_plants(src_sk, motion, dst_sk, config, feet_config)
     report = transfer_report(src_sk, dst_sk, result, config.map)
     report["target_skeleton"] = str(config.skeleton)
     if not feet_on and not contacts:
@@ -600,7 +615,6 @@ def retarget_clip(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: Re
     from . import feet as feet_mod
     from .ik import SolverConfig, solve
 
-    plants = move_contacts(plants_src, src_sk, dst_sk, result.source_of, result.scale, ground, up)
     everything = plants + list(contacts)
     solution = solve(dst_sk, result.motion, everything, solver_config or SolverConfig(), obstacles)
     axis = "xyz"[up]
@@ -635,8 +649,8 @@ def _lowest(sk: Skeleton, motion: Motion, plants, up: int, ground: float):
 
 def _plant_end(sk: Skeleton, motion: Motion, contact) -> np.ndarray:
     """(K, 3) [m] end of a contact's effector on its full-weight frames."""
-    from .kinematics import forward_kinematics
+    from .kinematics import motion_fk
 
     full = np.asarray(contact.weights()) >= 1.0 - 1e-12
     m = motion.take(np.asarray(contact.frames)[full])
-    return forward_kinematics(sk, m.root, m.angles).end[:, sk.bone(contact.effector)] * sk.metres_per_unit
+    return motion_fk(sk, m).end[:, sk.bone(contact.effector)] * sk.metres_per_unit

@@ -125,19 +125,12 @@ def load(task: ClipTask, cfg: PipelineConfig) -> Loaded:
     if cfg.retarget is not None:
         used = str(cfg.retarget.skeleton)
         out_sk = read_skeleton(used, cfg, override=False)
-        ground, up, source_plants = 0.0, 1, []
-        if cfg.feet_on:
-            # Plants are a property of the performance: detect them on the clip as
-            # captured, then move them onto the target (scaled, on its floor).
-            up = cfg.feet.up
-            _, ground, _ = feet_mod.detect_plants(sk, motion, cfg.feet)
-            source_plants = feet_mod.foot_contacts(sk, motion, cfg.feet)
-        moved = transfer.transfer(sk, motion, out_sk, names=cfg.retarget.map, scale=cfg.retarget.scale,
-                                  ground_m=ground, up_axis=up)
+        moved, source_plants, target_plants, _ = transfer.transfer_with_plants(
+            sk, motion, out_sk, cfg.retarget, cfg.feet if cfg.feet_on else None)
         out_motion = moved.motion
         info = transfer.transfer_report(sk, out_sk, moved, cfg.retarget.map)
         if cfg.feet_on:
-            plants = tuple(transfer.move_contacts(source_plants, sk, out_sk, moved.source_of, moved.scale, ground, up))
+            plants = tuple(target_plants)
             info["foot_skate_source_m"] = feet_mod.foot_skate(sk, motion, source_plants, up_axis=cfg.feet.up_axis)["total_m"]
     return Loaded(task, out_sk, out_motion, sk, motion, used, info, time.perf_counter() - t0, plants)
 
