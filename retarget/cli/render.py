@@ -168,11 +168,10 @@ def _decorations(cfg: dict, clip_dir: Path, sk, motion):
     if cfg.get("contacts"):
         from ..contacts import contacts_from_config
 
-        contacts = contacts_from_config(cfg["contacts"], sk, motion, clip_dir)
+        contacts = contacts_from_config(cfg["contacts"], sk, motion, clip_dir, clip=clip_dir.name)
     table = cfg.get("feet")
     if isinstance(table, dict) and table.get("enabled"):
         from ..feet import FeetConfig, foot_contacts
 
-        feet = foot_contacts(sk, motion, FeetConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                                       for k, v in table.items()}))
+        feet = foot_contacts(sk, motion, FeetConfig.from_table(table))
     return obstacles, contacts, feet
