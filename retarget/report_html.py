@@ -74,23 +74,17 @@ def _safe_clip_dir(out_dir: Path, name) -> Path | None:
 
 
 def foot_skate(summary: dict) -> tuple:
-    """(before, after) foot skate [m] from a report summary, or (None, None).
-
-    Reads ``foot_skate_before_m``/``foot_skate_after_m``, else the pipeline's
-    ``feet.skate_before.total_m``/``feet.skate_after.total_m``.
-    """
-    before, after = _num(summary.get("foot_skate_before_m")), _num(summary.get("foot_skate_after_m"))
+    """(before, after) foot skate [m] from a report summary (the pipeline's
+    ``feet.skate_before.total_m`` / ``feet.skate_after.total_m``), or (None, None)."""
     feet = summary.get("feet")
-    if isinstance(feet, dict):
-        for key, val in (("skate_before", before), ("skate_after", after)):
-            if val is None:
-                v = feet.get(key)
-                v = v.get("total_m") if isinstance(v, dict) else v
-                if key == "skate_before":
-                    before = _num(v)
-                else:
-                    after = _num(v)
-    return before, after
+    if not isinstance(feet, dict):
+        return None, None
+
+    def total(key):
+        v = feet.get(key)
+        return _num(v.get("total_m") if isinstance(v, dict) else None)
+
+    return total("skate_before"), total("skate_after")
 
 
 def frame_series(report: dict) -> dict:

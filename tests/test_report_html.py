@@ -36,7 +36,7 @@ def make_run(out: Path) -> Path:
                    "min_clearance_m": 0.01 if with_preview else None, "penetrating_frames": 0,
                    "limit_violations": 0, "seconds": 1.5}
         if skate:
-            summary.update(foot_skate_before_m=0.12, foot_skate_after_m=0.01)
+            summary["feet"] = {"plants": 3, "skate_before": {"total_m": 0.12}, "skate_after": {"total_m": 0.01}}
         report = {"clip": name, "frames": _frames(20, rolled=(5, 6), clearance=with_preview), "fps": 120.0,
                   "summary": summary}
         (d / "report.json").write_text(json.dumps(report))
