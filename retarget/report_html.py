@@ -43,7 +43,8 @@ section.clip img, section.clip video { max-width: 100%; margin: 0.3em 0; }
 """
 
 
-def _read_json(path: Path):
+def read_json(path: Path):
+    """A JSON file; a bad one is a ParseError naming the file (and line)."""
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as e:
@@ -172,7 +173,7 @@ def write_index(out_dir: Path) -> Path:
     """Build ``OUT/index.html`` (and the per-clip plots) from ``OUT/summary.json``; returns its path."""
     out_dir = Path(out_dir)
     summary_path = out_dir / "summary.json"
-    summary = _read_json(summary_path)
+    summary = read_json(summary_path)
     clips = summary.get("clips") if isinstance(summary, dict) else None
     if not isinstance(clips, list):
         raise ParseError(summary_path, None, 'expected an object with a "clips" list')
@@ -184,7 +185,7 @@ def write_index(out_dir: Path) -> Path:
         clip_dir = _safe_clip_dir(out_dir, name)
         report = None
         if clip_dir is not None and (clip_dir / "report.json").is_file():
-            report = _read_json(clip_dir / "report.json")
+            report = read_json(clip_dir / "report.json")
             if not isinstance(report, dict):
                 raise ParseError(clip_dir / "report.json", None, "expected a JSON object")
         plots = _current_plots(clip_dir, report) if report is not None else []

@@ -95,13 +95,10 @@ def clip_sources(clip_dir: Path) -> dict:
     skeleton_resolved``, else ``[input] skeleton``; relative paths are relative to the
     clip folder. Raises ConfigError naming the file when none is there.
     """
-    import json
+    from ..report_html import read_json
 
     report_path, toml_path = clip_dir / "report.json", clip_dir / "pipeline.toml"
-    try:
-        report = json.loads(report_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ParseError(report_path, e.lineno, f"invalid JSON: {e.msg}") from None
+    report = read_json(report_path)
     try:
         config = tomllib.loads(toml_path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
