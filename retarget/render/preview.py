@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import re
 from pathlib import Path
 from typing import Sequence
@@ -65,8 +67,8 @@ def render_preview(sk: Skeleton, motion: Motion, out_dir: Path, *, every: int = 
     written, thumbs = [], []
     fps = max(1.0, motion.fps / int(every))
     video_path = out_dir / VIDEO_NAME
-    writer = output.VideoWriter(video_path, fps) if video else None
-    try:
+    # Leaving the writer's block with an exception removes the partial video.
+    with output.VideoWriter(video_path, fps) if video else contextlib.nullcontext() as writer:
         for k, t in enumerate(frames):
             image = scene.draw(int(t), bool(rolled[t]))
             output.mark_frame(image, int(t), str(status[t]), bool(rolled[t]))
@@ -75,12 +77,7 @@ def render_preview(sk: Skeleton, motion: Motion, out_dir: Path, *, every: int = 
                 writer.append(image)
             if k in picks:
                 thumbs.append(output.thumbnail(image, min(sheet_width, width)))
-    except BaseException as e:
-        if writer is not None:
-            writer.__exit__(type(e), e, None)
-        raise
-    if writer is not None:
-        writer.__exit__(None, None, None)
+    if video:
         written.append(video_path)
     else:
         video_path.unlink(missing_ok=True)
