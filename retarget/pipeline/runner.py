@@ -154,10 +154,11 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
         previews = stages.render(result, cfg, clip_dir)
         timings["render"] = time.perf_counter() - t
         seconds = time.perf_counter() - t0
-        files = stages.write(result, cfg, clip_dir, seconds=round(seconds, 6))
+        report = stages.report(result, round(seconds, 6))
+        files = stages.write(result, cfg, clip_dir, rep=report)
         files += [str(p.resolve().relative_to(clip_dir)) for p in previews]
         timings["total"] = time.perf_counter() - t0
-        rep = stages.report(result)["summary"]
+        rep = report["summary"]
         summary = {**base, "skeleton": loaded.skeleton_path, "status": "ok", "reason": "",
                    "frames": rep["frames"], "stable": rep["stable"], "rolled_back": rep["rolled_back"],
                    "max_error_m": rep["max_error_m"], "min_clearance_m": rep["min_clearance_m"],

@@ -275,13 +275,18 @@ def report(result: Result, seconds: float | None = None) -> dict:
             "summary": summary, "frames": frames}
 
 
-def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | None = None) -> list[str]:
-    """Write ``<clip>.amc``, ``report.json`` and ``pipeline.toml``; returns their names."""
+def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | None = None,
+          rep: dict | None = None) -> list[str]:
+    """Write ``<clip>.amc``, ``report.json`` and ``pipeline.toml``; returns their names.
+
+    rep : the clip's :func:`report`, when the caller has built it already
+    """
     clip_dir = Path(clip_dir)
     task = result.targets.loaded.task
     amc = inside(clip_dir, clip_dir / f"{task.name}.amc")
     atomic_write_text(amc, format_amc(result.motion, result.targets.loaded.skeleton))
-    rep = report(result, seconds)
+    if rep is None:
+        rep = report(result, seconds)
     atomic_write_bytes(inside(clip_dir, clip_dir / "report.json"), report_bytes(rep))
     # Per-clip plots for OUT/index.html are drawn here, in the clip's worker, so the
     # index at the end of the job only assembles the page.
