@@ -5,9 +5,12 @@ for frames 100-160 (``pin``, chain lclavicle -> lhand) plus foot-plant cleanup o
 both feet; render off. Each run starts from an empty output folder (no resume), and
 the time includes starting the worker processes. Prints clips/s and frames/s for 1
 and 2 local workers and their ratio (goal: 2 workers >= 1.8x one), plus a check that
-both runs wrote the same bytes.
+both runs wrote the same bytes. Each worker count is timed ``--runs`` times, the counts
+taking turns, and the best and the median are printed (this machine is shared: the
+best is the least disturbed run); the ratios compare best with best and median with
+median.
 
-    python bench/pipeline.py [--clips ../shared/data/cmu] [--workers 1,2] [--repeat 1,4]
+    python bench/pipeline.py [--clips ../shared/data/cmu] [--workers 1,2] [--repeat 1,4] [--runs 5]
 
 ``--repeat N`` also times a folder holding every clip N times (symlinks under other
 names): on a job of a few seconds the fixed costs -- starting the spawn workers and
@@ -23,6 +26,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core per worker: the w
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import compileall
+import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -54,18 +60,23 @@ def amc_bytes(out: Path) -> dict:
 
 
 def main() -> None:
+    # Byte-compile the package as pip does when it installs a wheel. This machine sets
+    # PYTHONDONTWRITEBYTECODE=1, so without this every spawned worker would compile
+    # retarget's modules again at start (~50 ms each), a cost a normal install lacks.
+    compileall.compile_dir(ROOT / "retarget", quiet=1)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", type=Path, default=ROOT.parent / "shared" / "data" / "cmu")
     ap.add_argument("--workers", default="1,2", help="worker counts to time, e.g. 1,2")
     ap.add_argument("--repeat", default="1,4", help="folder copies to time, e.g. 1,4 (1 = the folder as it is)")
+    ap.add_argument("--runs", type=int, default=5, help="timed runs per worker count")
     args = ap.parse_args()
     counts = [int(w) for w in args.workers.split(",")]
     for n in [int(r) for r in args.repeat.split(",")]:
         with tempfile.TemporaryDirectory() as tmp:
-            time_folder(Path(tmp), args.clips.resolve(), n, counts)
+            time_folder(Path(tmp), args.clips.resolve(), n, counts, max(1, args.runs))
 
 
-def time_folder(tmp: Path, clips: Path, repeat: int, counts) -> None:
+def time_folder(tmp: Path, clips: Path, repeat: int, counts, runs: int) -> None:
     if repeat > 1:
         folder = tmp / "clips"
         folder.mkdir()
@@ -82,23 +93,28 @@ def time_folder(tmp: Path, clips: Path, repeat: int, counts) -> None:
     job = prepare(job_file)
     what = "the folder as it is" if repeat == 1 else f"every clip {repeat} times"
     print(f"{len(job.tasks)} clips ({what}) from {clips} (os.cpu_count() = {os.cpu_count()})")
-    rates, outs = {}, {}
+    times = {w: [] for w in counts}
+    outs, res = {}, {}
+    for run in range(runs):
+        for w in counts:
+            out = tmp / f"out{w}_{run}"
+            t0 = time.perf_counter()
+            res[w] = run_job(job, out, workers=w, resume=False, progress=NoProgress)
+            times[w].append(time.perf_counter() - t0)
+            outs[w] = amc_bytes(out)
+            shutil.rmtree(out)
+    frames = sum(c["frames"] for c in res[counts[0]].clips)
     for w in counts:
-        out = tmp / f"out{w}"
-        t0 = time.perf_counter()
-        res = run_job(job, out, workers=w, resume=False, progress=NoProgress)
-        dt = time.perf_counter() - t0
-        frames = sum(c["frames"] for c in res.clips)
-        ok = sum(c["status"] == "ok" for c in res.clips)
-        rates[w] = frames / dt
-        outs[w] = amc_bytes(out)
-        print(f"workers={w}: {dt:6.2f} s  {len(res.clips) / dt:5.2f} clips/s  {frames / dt:8.0f} frames/s  "
-              f"({ok}/{len(res.clips)} ok, {frames} frames)")
+        ok = sum(c["status"] == "ok" for c in res[w].clips)
+        best, median = min(times[w]), statistics.median(times[w])
+        print(f"workers={w}: best {best:5.2f} s  {len(res[w].clips) / best:5.2f} clips/s  {frames / best:7.0f} frames/s"
+              f"   median {median:5.2f} s  {frames / median:7.0f} frames/s  ({ok}/{len(res[w].clips)} ok, "
+              f"{frames} frames, {runs} runs)")
     base = counts[0]
     for w in counts[1:]:
-        print(f"speed-up {w} workers / {base}: {rates[w] / rates[base]:.2f}x (goal for 2: >= 1.8x)")
+        print(f"speed-up {w} workers / {base}: best {min(times[base]) / min(times[w]):.2f}x, "
+              f"median {statistics.median(times[base]) / statistics.median(times[w]):.2f}x (goal for 2: >= 1.8x)")
         print(f"same AMC bytes as {base} worker(s): {outs[w] == outs[base]}")
-
 
 if __name__ == "__main__":
     main()

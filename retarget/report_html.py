@@ -1,9 +1,11 @@
 """The run report page ``OUT/index.html``: one self-contained page for a finished run.
 
 Reads ``OUT/summary.json`` and every ``OUT/<clip>/report.json`` (design section 7),
-draws per-clip plots (contact error and clearance over frames, matplotlib Agg, written
-as ``OUT/<clip>/plots/*.png``) and writes a page with no network access: images and
-videos are referenced by relative paths, styles are inline, there is no script.
+draws the per-clip plots that are missing or out of date (contact error and clearance
+over frames, matplotlib Agg, written as ``OUT/<clip>/plots/*.png``; the batch runner
+draws each clip's as it finishes, :func:`clip_plots`) and writes a page with no network
+access: images and videos are referenced by relative paths, styles are inline, there
+is no script.
 Every piece of text from the JSON files is HTML-escaped.
 """
 
@@ -108,6 +110,9 @@ def _plot_png(frame, values, rolled, ylabel: str, title: str, zero_line: bool) -
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(6.0, 2.4), dpi=100)
+    # Fixed margins that fit the labels of these plots (tight_layout would measure the
+    # text by drawing the figure once more: a third of the plot's time).
+    fig.subplots_adjust(left=0.16, right=0.98, bottom=0.19, top=0.89)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(frame, values, color="#2b6cb0", linewidth=1.0)
@@ -123,7 +128,6 @@ def _plot_png(frame, values, rolled, ylabel: str, title: str, zero_line: bool) -
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
@@ -149,9 +153,15 @@ def write_plots(clip_dir: Path, report: dict) -> list[Path]:
     return written
 
 
+def clip_plots(clip_dir: Path) -> list[Path]:
+    """The plots of the clip whose ``report.json`` is in ``clip_dir``, drawn unless
+    they are already newer than that report; returns the files."""
+    return _current_plots(clip_dir, read_json(Path(clip_dir) / "report.json"))
+
+
 def _current_plots(clip_dir: Path, report: dict) -> list[Path]:
-    """The clip's plots: the ones its worker wrote when they are newer than its
-    report.json (the batch runner draws them in parallel, per clip), else drawn now."""
+    """The clip's plots: the ones already drawn when they are newer than its
+    report.json (the batch runner draws them as each clip finishes), else drawn now."""
     plots = Path(clip_dir) / PLOTS_DIR
     made = [p for p in (plots / ERROR_PLOT, plots / CLEARANCE_PLOT) if p.is_file()]
     report_time = (Path(clip_dir) / "report.json").stat().st_mtime

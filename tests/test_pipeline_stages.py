@@ -53,8 +53,10 @@ def test_stages_alone(reach_job, tmp_path):
     assert set(status[:FRAMES[0]]) == {"free"} and set(status[FRAMES[0]:FRAMES[1] + 1]) <= {"ok", "rolled_back"}
     assert (status == "ok").sum() > 0
     files = write(result, cfg, tmp_path)
-    assert files == ["02_03.amc", "report.json", "pipeline.toml", "plots/error.png"]
-    assert (tmp_path / "plots" / "error.png").stat().st_size > 1000
+    # The stages write the clip's own files; the report plots are the batch runner's
+    # (drawn in its process, see test_runner), so a worker never imports matplotlib.
+    assert files == ["02_03.amc", "report.json", "pipeline.toml"]
+    assert not (tmp_path / "plots").exists()
     back = read_amc(tmp_path / "02_03.amc", loaded.skeleton)
     # What was written is exactly the checked motion: the report describes the file.
     assert np.array_equal(back.angles, result.motion.angles) and np.array_equal(back.root, result.motion.root)

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +123,28 @@ def test_two_workers_give_the_same_bytes(plain_run, clips):
     res = run(pipeline(clips.parent), "--out", out2, "--workers", 2)
     assert res.exit_code == 1, res.output
     assert outputs(out2) == outputs(out1)
+    # Two workers are this process and one spawned process; both ran clips, and this
+    # process drew every finished clip's plots.
+    summary = json.loads((out2 / "summary.json").read_text())
+    workers = {c["worker"] for c in summary["clips"]}
+    assert len(workers) == 2 and f"{socket.gethostname()}:{os.getpid()}" in workers
+    for c in summary["clips"]:
+        if c["status"] == "ok":
+            assert (out2 / c["clip"] / "plots" / "error.png").stat().st_mtime >= \
+                (out2 / c["clip"] / "report.json").stat().st_mtime
+    assert json.loads((out1 / "summary.json").read_text())["clips"][0]["worker"].endswith(f":{os.getpid()}")
+
+
+def test_a_clip_run_never_imports_matplotlib(clips, tmp_path):
+    """Workers only compute and write; plots are the parent's (a worker starts faster)."""
+    code = ("import sys\n"
+            "from retarget.pipeline import prepare\n"
+            "from retarget.pipeline.runner import run_clip\n"
+            f"job = prepare({str(pipeline(clips.parent, name='mpl.toml'))!r}, {str(clips / '02_03.amc')!r})\n"
+            f"s = run_clip(job.tasks[0], job.config, {str(tmp_path)!r})\n"
+            "print(s['status'], 'matplotlib' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.stdout.split() == ["ok", "False"], done.stderr
 
 
 def test_resume_skips_complete_and_redoes_changed(tmp_path):

@@ -2,22 +2,29 @@
 
 Clips are independent. Each task receives only paths and the resolved configuration (a
 picklable frozen record), writes its own outputs and returns a small summary dict, so
-the same :func:`run_clip` runs in-process (``workers=1``), in a ``spawn`` process pool,
-or on a Dask distributed cluster. Results are streamed: at most ``2 * workers`` tasks are
-in flight, so memory does not grow with the number of clips.
+the same :func:`run_clip` runs in this process, in a ``spawn`` process pool, or on a Dask
+distributed cluster. ``workers=N`` is this process plus ``N - 1`` spawned ones. Clips are
+handed out as workers free up (one running per process locally, ``2 x`` the cluster's
+threads on Dask) and results are taken as they complete, so memory does not grow with
+the number of clips. This process draws each finished clip's report plots (matplotlib)
+while the workers go on, and writes ``summary.json`` and ``index.html`` at the end.
 """
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import multiprocessing
 import os
+import queue
 import shutil
+import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Iterable
 
 from ..errors import ConfigError, ParseError, RetargetError
 from . import stages
@@ -119,15 +126,21 @@ def _one_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {text}" if text else type(e).__name__
 
 
+def _worker_id() -> str:
+    """``host:pid`` of the process running a clip (summary.json names it per clip)."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
 def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True) -> dict:
     """Run one clip through every stage and write its outputs; never raises for a bad clip.
 
     Returns the clip's summary: clip, status ("ok" | "failed"), reason, frames, counts,
-    timings [s] and ``resumed`` (True when the outputs were already complete).
+    timings [s], worker (``host:pid``) and ``resumed`` (True when the outputs were
+    already complete; the rest is then the summary of the run that made them).
     """
     t0 = time.perf_counter()
     out_dir = Path(out)
-    base = {"clip": task.name, "amc": task.amc, "skeleton": task.asf}
+    base = {"clip": task.name, "amc": task.amc, "skeleton": task.asf, "worker": _worker_id()}
     try:
         clip_dir = inside(out_dir, out_dir / task.name)
         digests = input_digests(cfg, task.amc, task.asf)
@@ -196,29 +209,154 @@ def _remove_outputs(out_dir: Path, clip_dir: Path, task: ClipTask) -> None:
 
 
 # ------------------------------------------------------------------- executors
-def _stream_local(tasks, cfg, out, resume, workers) -> Iterator[dict]:
+class _Sink:
+    """Where finished clips go: the job's results and progress display (``record``,
+    from any thread) and their report plots (``draw_plots``, drawn in this process so
+    that the workers never import matplotlib). Calling it does both."""
+
+    def __init__(self, out: Path, bar):
+        self.out, self.bar = out, bar
+        self.results: list[dict] = []
+        self._lock = threading.Lock()
+
+    def record(self, s: dict) -> None:
+        with self._lock:
+            self.results.append(s)
+            self.bar.update(s)
+
+    def draw_plots(self, s: dict) -> None:
+        if s["status"] == "ok" and not s.get("resumed"):
+            report_html.clip_plots(inside(self.out, self.out / s["clip"]))
+
+    def __call__(self, s: dict) -> None:
+        self.draw_plots(s)
+        self.record(s)
+
+
+class _TaskList:
+    """The clips still to start (largest first), shared by the threads that hand them out.
+
+    ``take()`` gives the largest clip left, ``take(smallest=True)`` the smallest: this
+    process, which also draws every clip's plots, takes the small ones, so it is never
+    long away from its plot queue and the spawned workers get the long clips.
+    """
+
+    def __init__(self, tasks):
+        self._left = collections.deque(tasks)
+        self._lock = threading.Lock()
+
+    def take(self, smallest: bool = False):
+        with self._lock:
+            if not self._left:
+                return None
+            return self._left.pop() if smallest else self._left.popleft()
+
+    def close(self) -> None:
+        with self._lock:
+            self._left.clear()
+
+
+def _run_local(tasks, cfg, out, resume, workers, sink: "_Sink") -> None:
+    """Run ``tasks`` on ``workers`` processes: this one and ``workers - 1`` spawned ones.
+
+    This process is one of the workers. Its main thread (the one that owns its GL
+    context when previews are rendered) runs clips and, between them, draws the report
+    plots of the clips the pool finished; a feeder thread keeps each spawned process
+    busy with one clip. Both hand out clips on demand from one size-sorted list: the
+    pool takes the largest left, this process the smallest. A spawned process costs
+    ~0.2 s to start and import; this one has paid that already.
+    """
+    todo = _TaskList(tasks)
     if workers <= 1:
-        for t in tasks:
-            yield run_clip(t, cfg, out, resume)
+        while (t := todo.take()) is not None:
+            sink(run_clip(t, cfg, out, resume))
         return
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending = set()
-        it = iter(tasks)
-        for t in it:
-            pending.add(pool.submit(run_clip, t, cfg, out, resume))
-            if len(pending) >= 2 * workers:
+    to_draw: queue.SimpleQueue = queue.SimpleQueue()  # pool results whose plots are not drawn yet; None: no more
+
+    def from_pool(s: dict) -> None:
+        sink.record(s)
+        to_draw.put(s)
+
+    errors: list[BaseException] = []
+    feeder = threading.Thread(target=_feed_pool, name="retarget-pool-feeder", daemon=True,
+                              args=(workers - 1, todo, cfg, out, resume, from_pool, to_draw, errors))
+    feeder.start()
+    pool_done = False
+    try:
+        while True:
+            while not pool_done and not to_draw.empty():
+                s = to_draw.get()
+                pool_done = s is None
+                if s is not None:
+                    sink.draw_plots(s)
+            if (t := todo.take(smallest=True)) is None:
                 break
-        while pending:
-            done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
-            for f in done:
-                yield f.result()
-                nxt = next(it, None)
-                if nxt is not None:
-                    pending.add(pool.submit(run_clip, nxt, cfg, out, resume))
+            sink(run_clip(t, cfg, out, resume))
+        while not pool_done:  # until the pool's last clip is in
+            s = to_draw.get()
+            pool_done = s is None
+            if s is not None:
+                sink.draw_plots(s)
+    finally:
+        todo.close()  # after an error here the feeder starts nothing new and ends when its clips do
+        feeder.join()
+    if errors:
+        raise errors[0]
 
 
-def _stream_dask(tasks, cfg, out, resume, address) -> Iterator[dict]:
+WORKER_DIED = ("its worker process died while running it, twice (killed for lack of memory? "
+               "a crash in native code?)")
+
+
+def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors) -> None:
+    """Keep ``slots`` spawned processes busy, one clip each; ``collect`` each result.
+
+    When a worker process dies (the OS killed it, native code crashed), the pool is
+    broken: the clips it was running go back to the front of the list and a new pool
+    takes over. A clip that was running in two broken pools is recorded as failed.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    deaths: collections.Counter = collections.Counter()
+    again: list = []  # clips to run again after their pool broke
+
+    def outcome(f, task) -> None:
+        if not isinstance(f.exception(), cf.process.BrokenProcessPool):
+            res = f.result()
+            collect({**res, "worker_deaths": deaths[task.name]} if deaths[task.name] else res)
+            return
+        deaths[task.name] += 1
+        if deaths[task.name] < 2:
+            again.append(task)
+            return
+        _remove_outputs(Path(out), Path(out) / task.name, task)
+        collect({"clip": task.name, "amc": task.amc, "skeleton": task.asf, "worker": "", "status": "failed",
+                 "reason": WORKER_DIED, "frames": 0, "resumed": False, "timings": {}})
+
+    try:
+        while True:
+            with cf.ProcessPoolExecutor(max_workers=slots, mp_context=ctx) as pool:
+                running: dict = {}
+                while True:
+                    while len(running) < slots and (t := again.pop() if again else todo.take()) is not None:
+                        running[pool.submit(run_clip, t, cfg, out, resume)] = t
+                    if not running:
+                        return
+                    done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                    broken = any(isinstance(f.exception(), cf.process.BrokenProcessPool) for f in done)
+                    if broken:
+                        done, _ = cf.wait(running)  # a broken pool ends every clip it holds
+                    for f in done:
+                        outcome(f, running.pop(f))
+                    if broken:
+                        break  # on to a new pool
+    except BaseException as e:  # an error while collecting, an interrupt: the main thread re-raises it
+        errors.append(e)
+        todo.close()
+    finally:
+        to_draw.put(None)
+
+
+def _run_dask(tasks, cfg, out, resume, address, sink: "_Sink") -> None:
     try:
         import distributed
     except ImportError:
@@ -236,10 +374,10 @@ def _stream_dask(tasks, cfg, out, resume, address) -> Iterator[dict]:
         for fut in ac:
             res = fut.result()
             fut.release()
-            yield res
             nxt = next(it, None)
             if nxt is not None:
                 ac.add(client.submit(run_clip, nxt, cfg, out, resume, pure=False))
+            sink(res)
     finally:
         client.close()
 
@@ -328,15 +466,13 @@ def run_job(job: Job, out, workers: int | None = None, scheduler: str | None = N
     # Largest clips first (file size ~ frames): the last task to finish is then a small
     # one, so workers idle less at the end. Outputs do not depend on the order.
     tasks = sorted(job.tasks, key=lambda t: (-_size(t.amc), t.name))
-    if scheduler:
-        stream = _stream_dask(tasks, job.config, str(out), resume, scheduler)
-    else:
-        stream = _stream_local(tasks, job.config, str(out), resume, min(workers, max(1, len(tasks))))
-    results = []
     with (progress or make_progress)(len(tasks)) as bar:
-        for s in stream:
-            results.append(s)
-            bar.update(s)
+        sink = _Sink(out, bar)
+        if scheduler:
+            _run_dask(tasks, job.config, str(out), resume, scheduler, sink)
+        else:
+            _run_local(tasks, job.config, str(out), resume, min(workers, max(1, len(tasks))), sink)
+    results = sink.results
     results.sort(key=lambda s: s["clip"])
     seconds = time.perf_counter() - t0
     write_summary(out, job, results, seconds, workers=None if scheduler else workers, scheduler=scheduler)

@@ -28,7 +28,7 @@ from ..acclaim import atomic_write_text, format_amc, read_amc, read_asf, represe
 from ..skeleton import Motion, Skeleton
 from .. import contacts as contacts_mod
 from .. import feet as feet_mod
-from .. import ik, render as render_mod, report_html, stability, transfer
+from .. import ik, render as render_mod, stability, transfer
 from .config import PipelineConfig, build_obstacles
 from ..acclaim import atomic_write_bytes
 from .outputs import dumps_toml, inside, report_bytes, resolved_dict
@@ -288,10 +288,7 @@ def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | 
     if rep is None:
         rep = report(result, seconds)
     atomic_write_bytes(inside(clip_dir, clip_dir / "report.json"), report_bytes(rep))
-    # Per-clip plots for OUT/index.html are drawn here, in the clip's worker, so the
-    # index at the end of the job only assembles the page.
-    plots = [str(p.relative_to(clip_dir)) for p in report_html.write_plots(clip_dir, rep)]
     resolved = resolved_dict(cfg, task.amc, task.asf, relative_to=clip_dir.resolve())
     atomic_write_text(inside(clip_dir, clip_dir / "pipeline.toml"),
                       "# the resolved configuration that produced this clip (retarget run)\n" + dumps_toml(resolved))
-    return [amc.name, "report.json", "pipeline.toml"] + plots
+    return [amc.name, "report.json", "pipeline.toml"]
