@@ -110,11 +110,14 @@ def test_shipped_pipelines_run_on_the_sample_data(name, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     cfg = load_pipeline(ROOT / "pipelines" / f"{name}.toml")
     assert Path(cfg.input.clips).exists()
-    res = CliRunner().invoke(app, ["run", str(ROOT / "pipelines" / f"{name}.toml"), "--workers", "1"])
+    # The main job on two workers: this process and a spawned one both render previews.
+    workers = 2 if name == "main" else 1
+    res = CliRunner().invoke(app, ["run", str(ROOT / "pipelines" / f"{name}.toml"), "--workers", str(workers)])
     assert res.exit_code == 0, res.output
     out = tmp_path / "out" / name  # the default --out
     summary = json.loads((out / "summary.json").read_text())
     assert summary["counts"]["failed"] == 0 and summary["counts"]["ok"] >= 1
+    assert len({c["worker"] for c in summary["clips"]}) == min(workers, len(summary["clips"]))
     for c in summary["clips"]:
         rep = json.loads((out / c["clip"] / "report.json").read_text())
         assert rep["summary"]["frames"] == 240
