@@ -14,7 +14,7 @@ def run(
     pipeline: Annotated[Path, typer.Argument(help="pipeline file (TOML), e.g. pipelines/main.toml")],
     clips: Annotated[Optional[Path], typer.Option(help="folder of .amc clips or one .amc; overrides [input] clips")] = None,
     out: Annotated[Optional[Path], typer.Option(help="output folder [default: ./out/<pipeline name>]")] = None,
-    workers: Annotated[Optional[int], typer.Option(help="local worker processes [default: CPU count]; 1 runs in-process")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="local worker processes, this one included [default: CPU count]; 1 runs in this process only")] = None,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address, e.g. tcp://host:8786 (instead of local workers)")] = None,
     resume: Annotated[bool, typer.Option("--resume/--no-resume", help="skip clips whose outputs are complete and match their inputs")] = True,
 ) -> None:
