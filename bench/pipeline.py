@@ -13,9 +13,9 @@ median.
     python bench/pipeline.py [--clips ../shared/data/cmu] [--workers 1,2] [--repeat 1,4] [--runs 5]
 
 ``--repeat N`` also times a folder holding every clip N times (symlinks under other
-names): on a job of a few seconds the fixed costs -- starting the spawn workers and
-their imports (~0.3-0.5 s), the serial index page -- weigh on the ratio, and a bigger
-job shows the steady-state scaling.
+names): on a job of a few seconds the fixed cost of starting the spawned worker and
+its imports (~0.2 s, before its first clip) weighs on the ratio, and a bigger job
+shows the steady-state scaling. ``workers=2`` is this process plus one spawned one.
 """
 
 from __future__ import annotations
@@ -115,6 +115,7 @@ def time_folder(tmp: Path, clips: Path, repeat: int, counts, runs: int) -> None:
         print(f"speed-up {w} workers / {base}: best {min(times[base]) / min(times[w]):.2f}x, "
               f"median {statistics.median(times[base]) / statistics.median(times[w]):.2f}x (goal for 2: >= 1.8x)")
         print(f"same AMC bytes as {base} worker(s): {outs[w] == outs[base]}")
+
 
 if __name__ == "__main__":
     main()
