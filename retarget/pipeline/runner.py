@@ -131,6 +131,12 @@ def _worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
+def _failed(task: ClipTask, reason: str, timings: dict, worker: str) -> dict:
+    """The summary of a clip that failed (it wrote nothing that counts)."""
+    return {"clip": task.name, "amc": task.amc, "skeleton": task.asf, "worker": worker, "status": "failed",
+            "reason": reason, "frames": 0, "resumed": False, "timings": {k: round(v, 6) for k, v in timings.items()}}
+
+
 def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True) -> dict:
     """Run one clip through every stage and write its outputs; never raises for a bad clip.
 
@@ -140,13 +146,12 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
     """
     t0 = time.perf_counter()
     out_dir = Path(out)
-    base = {"clip": task.name, "amc": task.amc, "skeleton": task.asf, "worker": _worker_id()}
+    worker = _worker_id()
     try:
         clip_dir = inside(out_dir, out_dir / task.name)
         digests = input_digests(cfg, task.amc, task.asf)
     except (OSError, ConfigError) as e:
-        return {**base, "status": "failed", "reason": _one_line(e), "frames": 0, "resumed": False,
-                "timings": {"total": round(time.perf_counter() - t0, 6)}}
+        return _failed(task, _one_line(e), {"total": time.perf_counter() - t0}, worker)
     if resume:
         done = read_marker(clip_dir, digests)
         if done is not None:
@@ -172,7 +177,8 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
         files += [str(p.resolve().relative_to(clip_dir)) for p in previews]
         timings["total"] = time.perf_counter() - t0
         rep = report["summary"]
-        summary = {**base, "skeleton": loaded.skeleton_path, "status": "ok", "reason": "",
+        summary = {"clip": task.name, "amc": task.amc, "skeleton": loaded.skeleton_path, "worker": worker,
+                   "status": "ok", "reason": "",
                    "frames": rep["frames"], "stable": rep["stable"], "rolled_back": rep["rolled_back"],
                    "max_error_m": rep["max_error_m"], "min_clearance_m": rep["min_clearance_m"],
                    "penetrating_frames": rep["penetrating_frames"], "limit_violations": rep["limit_violations"],
@@ -182,8 +188,7 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
     except Exception as e:  # a bad clip is a result, recorded with its reason; the job goes on
         timings["total"] = time.perf_counter() - t0
         _remove_outputs(out_dir, clip_dir, task)
-        return {**base, "status": "failed", "reason": _one_line(e), "frames": 0, "resumed": False,
-                "timings": {k: round(v, 6) for k, v in timings.items()}}
+        return _failed(task, _one_line(e), timings, worker)
 
 
 def _remove_temporaries(folder: Path) -> None:
@@ -277,26 +282,29 @@ def _run_local(tasks, cfg, out, resume, workers, sink: "_Sink") -> None:
         sink.record(s)
         to_draw.put(s)
 
-    errors: list[BaseException] = []
-    feeder = threading.Thread(target=_feed_pool, name="retarget-pool-feeder", daemon=True,
-                              args=(workers - 1, todo, cfg, out, resume, from_pool, to_draw, errors))
-    feeder.start()
     pool_done = False
-    try:
-        while True:
-            while not pool_done and not to_draw.empty():
-                s = to_draw.get()
-                pool_done = s is None
-                if s is not None:
-                    sink.draw_plots(s)
-            if (t := todo.take(smallest=True)) is None:
-                break
-            sink(run_clip(t, cfg, out, resume))
-        while not pool_done:  # until the pool's last clip is in
+
+    def draw_pool_plots(wait: bool) -> None:
+        """Draw the plots of the pool's finished clips: those in so far, or (``wait``)
+        every one until the pool's last clip is in."""
+        nonlocal pool_done
+        while not pool_done and (wait or not to_draw.empty()):
             s = to_draw.get()
             pool_done = s is None
             if s is not None:
                 sink.draw_plots(s)
+
+    errors: list[BaseException] = []
+    feeder = threading.Thread(target=_feed_pool, name="retarget-pool-feeder", daemon=True,
+                              args=(workers - 1, todo, cfg, out, resume, from_pool, to_draw, errors))
+    feeder.start()
+    try:
+        while True:
+            draw_pool_plots(wait=False)
+            if (t := todo.take(smallest=True)) is None:
+                break
+            sink(run_clip(t, cfg, out, resume))
+        draw_pool_plots(wait=True)
     finally:
         todo.close()  # after an error here the feeder starts nothing new and ends when its clips do
         feeder.join()
@@ -329,8 +337,7 @@ def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors) -> None:
             again.append(task)
             return
         _remove_outputs(Path(out), Path(out) / task.name, task)
-        collect({"clip": task.name, "amc": task.amc, "skeleton": task.asf, "worker": "", "status": "failed",
-                 "reason": WORKER_DIED, "frames": 0, "resumed": False, "timings": {}})
+        collect(_failed(task, WORKER_DIED, {}, worker=""))
 
     try:
         while True:
