@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from retarget.bvh import bvh_channels, format_bvh, joint_order, write_bvh
-from retarget.cli.main import app
+from retarget.cli.app import app
 from retarget.kinematics import motion_fk
 from retarget.rotations import axis_rotation
 from retarget.skeleton import Motion

@@ -6,7 +6,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from retarget.acclaim import read_amc, read_asf
-from retarget.cli.main import app
+from retarget.cli.app import app
 from retarget.kinematics import motion_fk
 from tests.conftest import cmu_path
 

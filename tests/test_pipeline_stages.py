@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from retarget.acclaim import read_amc, read_asf
-from retarget.cli.main import app
+from retarget.cli.app import app
 from retarget.kinematics import fk_reference
 from retarget.pipeline import check, load, load_pipeline, prepare, solve, targets, write
 from tests.conftest import cmu_path

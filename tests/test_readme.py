@@ -6,7 +6,7 @@ import re
 
 from typer.testing import CliRunner
 
-from retarget.cli.main import app
+from retarget.cli.app import app
 from tests.conftest import ROOT, cmu_path
 
 README = (ROOT / "README.md").read_text()

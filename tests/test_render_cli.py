@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from retarget.acclaim import write_amc
-from retarget.cli.main import app
+from retarget.cli.app import app
 from tests.conftest import cmu_path
 
 runner = CliRunner()

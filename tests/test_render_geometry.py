@@ -21,7 +21,7 @@ def _clean_env(**extra):
 
 
 def test_import_sets_nothing_and_loads_no_gl():
-    code = ("import os, sys, retarget.render, retarget.report_html, retarget.cli.main;"
+    code = ("import os, sys, retarget.render, retarget.report_html, retarget.cli.app;"
             "bad = [m for m in ('pyrender', 'OpenGL') if m in sys.modules];"
             "assert not bad, bad; assert 'PYOPENGL_PLATFORM' not in os.environ")
     subprocess.run([sys.executable, "-c", code], check=True, env=_clean_env())

@@ -15,7 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from retarget.acclaim import read_amc, read_asf
-from retarget.cli.main import app
+from retarget.cli.app import app
 from retarget.pipeline import prepare, run_job
 from retarget.pipeline.outputs import MARKER
 from tests.conftest import cmu_path

@@ -1,29 +1,17 @@
-"""The ``retarget`` command: registers one module per command."""
+"""The ``retarget`` console script's entry point.
+
+It imports nothing until called: the spawned worker processes of ``retarget run``
+import the console script again as their main module (multiprocessing's spawn does
+that), and this way they do not load typer and every command module (~80 ms each).
+The app itself is :data:`retarget.cli.app.app`.
+"""
 
 from __future__ import annotations
 
-import typer
-
-from . import export, inspect_fk, render, run
-
-app = typer.Typer(
-    name="retarget",
-    help="Motion retargeting for Acclaim ASF/AMC clips: inspect, FK, IK pipelines, previews.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    rich_markup_mode=None,  # help texts say [input] and [default: ...] literally
-)
-app.command("inspect")(inspect_fk.inspect)
-app.command("fk")(inspect_fk.fk)
-app.command("export")(export.export)
-
-# Commands added by later modules register here, one line each.
-app.command("run")(run.run)
-app.command("render")(render.render)
-
 
 def main() -> None:
+    from .app import app
+
     app()
 
 
