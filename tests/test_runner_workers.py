@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
 
-from retarget.pipeline import prepare, run_job
+from retarget.pipeline import prepare, run_job, runner
 from retarget.pipeline.outputs import MARKER
 from retarget.pipeline.runner import WORKER_DIED, NoProgress
 from tests.test_runner import make_clips, outputs, pipeline
@@ -89,3 +91,43 @@ def test_a_clip_whose_worker_dies_twice_fails_and_the_job_completes(tmp_path):
         else:
             assert not (tmp_path / "always" / c["clip"] / MARKER).exists()
     assert (tmp_path / "always" / "summary.json").is_file() and (tmp_path / "always" / "index.html").is_file()
+
+
+REACH = Path(__file__).resolve().parents[1] / "pipelines" / "reach_avoid.toml"
+
+
+def test_pool_workers_get_the_loaded_obstacles_and_one_thread_each(tmp_path):
+    """A spawned worker is handed the meshes this process loaded (it never imports
+    trimesh) and runs its native thread pools on its share of the cores."""
+    clips = make_clips(tmp_path)
+    job = prepare(REACH, clips / "02_03.amc")  # the shipped job: a ball and a table
+    task = job.tasks[0]
+    obstacles = runner._loaded_obstacles(job.config)
+    assert [o.name for o in obstacles] == ["ball", "table"]
+    expected_threads = os.environ.get("IGL_NUM_THREADS", "1")
+    probe = "sorted(m for m in ('trimesh', 'typer', 'matplotlib') if m in __import__('sys').modules)"
+    with runner.native_threads(1), runner._pool(1, job.config, obstacles) as pool:
+        s = pool.submit(runner.run_clip, task, job.config, str(tmp_path / "pool"), False).result()
+        threads = pool.submit(os.getenv, "IGL_NUM_THREADS").result()
+        imported = pool.submit(eval, probe).result()
+    assert s["status"] == "ok" and s["min_clearance_m"] is not None
+    assert s["min_clearance_m"] == runner.run_clip(task, job.config, str(tmp_path / "here"), False)["min_clearance_m"]
+    assert imported == []
+    assert threads == expected_threads
+
+
+def test_native_threads_sets_only_what_the_user_left_unset(monkeypatch):
+    monkeypatch.delenv("IGL_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    with runner.native_threads(1):
+        assert os.environ["IGL_NUM_THREADS"] == "1" and os.environ["OMP_NUM_THREADS"] == "3"
+    assert "IGL_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"
+
+
+def test_the_console_script_module_imports_no_cli_framework():
+    # multiprocessing's spawn imports the parent's main module in each worker; for
+    # `retarget run` that is the console script, which imports retarget.cli.main.
+    code = ("import sys, retarget.cli.main; "
+            "print(sorted(m for m in ('typer', 'click', 'rich') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.stdout.strip() == "[]", done.stderr

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
 import queue
@@ -269,7 +270,10 @@ def _run_local(tasks, cfg, out, resume, workers, sink: "_Sink") -> None:
     plots of the clips the pool finished; a feeder thread keeps each spawned process
     busy with one clip. Both hand out clips on demand from one size-sorted list: the
     pool takes the largest left, this process the smallest. A spawned process costs
-    ~0.2 s to start and import; this one has paid that already.
+    ~0.2 s to start and import; this one has paid that already. The spawned processes
+    start with the obstacles this one loaded (no trimesh import, no mesh file read), and
+    every process runs its native thread pools on ``cores // workers`` threads
+    (:func:`native_threads`).
     """
     todo = _TaskList(tasks)
     if workers <= 1:
@@ -296,34 +300,76 @@ def _run_local(tasks, cfg, out, resume, workers, sink: "_Sink") -> None:
 
     errors: list[BaseException] = []
     feeder = threading.Thread(target=_feed_pool, name="retarget-pool-feeder", daemon=True,
-                              args=(workers - 1, todo, cfg, out, resume, from_pool, to_draw, errors))
-    feeder.start()
-    try:
-        while True:
-            draw_pool_plots(wait=False)
-            if (t := todo.take(smallest=True)) is None:
-                break
-            sink(run_clip(t, cfg, out, resume))
-        draw_pool_plots(wait=True)
-    finally:
-        todo.close()  # after an error here the feeder starts nothing new and ends when its clips do
-        feeder.join()
+                              args=(workers - 1, todo, cfg, out, resume, from_pool, to_draw, errors,
+                                    _loaded_obstacles(cfg)))
+    with native_threads(max(1, (os.cpu_count() or 1) // workers)):
+        feeder.start()
+        try:
+            while True:
+                draw_pool_plots(wait=False)
+                if (t := todo.take(smallest=True)) is None:
+                    break
+                sink(run_clip(t, cfg, out, resume))
+            draw_pool_plots(wait=True)
+        finally:
+            todo.close()  # after an error here the feeder starts nothing new and ends when its clips do
+            feeder.join()
     if errors:
         raise errors[0]
+
+
+# The thread pools of native code a clip may use: libigl's (mesh distance queries; all
+# cores by default), OpenMP's and the BLAS libraries'.
+NATIVE_THREAD_VARS = ("IGL_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def native_threads(n: int):
+    """Size the native thread pools to ``n`` threads per process while several worker
+    processes share the machine, so that they do not oversubscribe its cores.
+
+    Sets each of :data:`NATIVE_THREAD_VARS` that is not set already (a value the user
+    set is kept) for the block, then removes it again. The spawned workers inherit the
+    values from their start; in this process they hold for libraries not yet started
+    (libigl reads its variable at its first parallel query, once per process).
+    """
+    added = [k for k in NATIVE_THREAD_VARS if k not in os.environ]
+    for k in added:
+        os.environ[k] = str(n)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
 
 
 WORKER_DIED = ("its worker process died while running it, twice (killed for lack of memory? "
                "a crash in native code?)")
 
 
-def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors) -> None:
+def _loaded_obstacles(cfg: PipelineConfig):
+    """The job's obstacles as loaded in this process (validation loaded them already), for
+    the pool's workers; None when they no longer load (each clip then fails with why)."""
+    try:
+        return stages.obstacles(cfg)
+    except (ConfigError, OSError):
+        return None
+
+
+def _pool(slots: int, cfg: PipelineConfig, obstacles) -> cf.ProcessPoolExecutor:
+    """``slots`` spawned worker processes; each starts with this process's loaded
+    obstacles (when given) instead of loading the mesh files with trimesh again."""
+    init = dict(initializer=stages.preload_obstacles, initargs=(cfg, obstacles)) if obstacles else {}
+    return cf.ProcessPoolExecutor(max_workers=slots, mp_context=multiprocessing.get_context("spawn"), **init)
+
+
+def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors, obstacles=None) -> None:
     """Keep ``slots`` spawned processes busy, one clip each; ``collect`` each result.
 
     When a worker process dies (the OS killed it, native code crashed), the pool is
     broken: the clips it was running go back to the front of the list and a new pool
     takes over. A clip that was running in two broken pools is recorded as failed.
     """
-    ctx = multiprocessing.get_context("spawn")
     deaths: collections.Counter = collections.Counter()
     again: list = []  # clips to run again after their pool broke
 
@@ -341,7 +387,7 @@ def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors) -> None:
 
     try:
         while True:
-            with cf.ProcessPoolExecutor(max_workers=slots, mp_context=ctx) as pool:
+            with _pool(slots, cfg, obstacles) as pool:
                 running: dict = {}
                 while True:
                     while len(running) < slots and (t := again.pop() if again else todo.take()) is not None:

@@ -139,13 +139,24 @@ def load(task: ClipTask, cfg: PipelineConfig) -> Loaded:
 _obstacle_cache: dict = {}
 
 
-def _obstacles(cfg: PipelineConfig) -> tuple:
-    # Meshes are loaded once per process and configuration, not once per clip.
-    key = (cfg.path, repr(cfg.obstacles), cfg.base_dir)
+def _obstacle_key(cfg: PipelineConfig) -> tuple:
+    return (cfg.path, repr(cfg.obstacles), cfg.base_dir)
+
+
+def obstacles(cfg: PipelineConfig) -> tuple:
+    """The job's obstacles, loaded once per process and configuration, not once per clip."""
+    key = _obstacle_key(cfg)
     if key not in _obstacle_cache:
         _obstacle_cache.clear()
         _obstacle_cache[key] = build_obstacles(cfg)
     return _obstacle_cache[key]
+
+
+def preload_obstacles(cfg: PipelineConfig, loaded: tuple) -> None:
+    """Hand this process the obstacles another one loaded for ``cfg`` (a pool worker gets
+    the parent's: vertex and face arrays, so it never imports trimesh or reads the files)."""
+    _obstacle_cache.clear()
+    _obstacle_cache[_obstacle_key(cfg)] = loaded
 
 
 def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
@@ -160,7 +171,7 @@ def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
         plants = loaded.plants
     elif cfg.feet_on:
         plants = tuple(feet_mod.foot_contacts(loaded.skeleton, loaded.motion, cfg.feet))
-    return Targets(loaded, contacts, plants, _obstacles(cfg), time.perf_counter() - t0)
+    return Targets(loaded, contacts, plants, obstacles(cfg), time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------- solve
