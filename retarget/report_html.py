@@ -15,6 +15,7 @@ import html
 import io
 import json
 import math
+import threading
 from pathlib import Path
 from urllib.parse import quote
 
@@ -105,32 +106,55 @@ def frame_series(report: dict) -> dict:
             "rolled_back": np.array([r.get("status") == "rolled_back" for r in rows], bool)}
 
 
-def _plot_png(frame, values, rolled, ylabel: str, title: str, zero_line: bool) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+_figures: dict = {}  # (ylabel, title) -> (figure, axes, line), reused plot after plot
+_figures_lock = threading.Lock()
 
-    fig = Figure(figsize=(6.0, 2.4), dpi=100)
-    # Fixed margins that fit the labels of these plots (tight_layout would measure the
-    # text by drawing the figure once more: a third of the plot's time).
-    fig.subplots_adjust(left=0.16, right=0.98, bottom=0.19, top=0.89)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    ax.plot(frame, values, color="#2b6cb0", linewidth=1.0)
-    if rolled.any():
-        top = np.nanmax(values) if np.isfinite(values).any() else 1.0
-        bottom = min(0.0, np.nanmin(values)) if np.isfinite(values).any() else 0.0
-        ax.fill_between(frame, bottom, top, where=rolled, color="#e53e3e", alpha=0.25, step="mid",
-                        label="rolled back", linewidth=0)
-        ax.legend(loc="upper right", fontsize=7)
-    if zero_line:
-        ax.axhline(0.0, color="#c62828", linewidth=0.8, linestyle="--")
-    ax.set_xlabel("frame")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
+
+def _figure(ylabel: str, title: str):
+    """The figure for one kind of plot, made on first use. A new figure would lay out
+    its ticks and labels again (about 40% of a plot's time); a kept one changes only its
+    data, limits, rolled-back bands and zero line."""
+    key = (ylabel, title)
+    if key not in _figures:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(6.0, 2.4), dpi=100)
+        # Fixed margins that fit the labels of these plots (tight_layout would measure
+        # the text by drawing the figure once more: a third of the plot's time).
+        fig.subplots_adjust(left=0.16, right=0.98, bottom=0.19, top=0.89)
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(1, 1, 1)
+        (line,) = ax.plot([], [], color="#2b6cb0", linewidth=1.0)
+        ax.set_xlabel("frame")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+        _figures[key] = (fig, ax, line)
+    return _figures[key]
+
+
+def _plot_png(frame, values, rolled, ylabel: str, title: str, zero_line: bool) -> bytes:
+    with _figures_lock:
+        fig, ax, line = _figure(ylabel, title)
+        for artist in list(ax.collections) + ax.lines[1:]:  # the last plot's bands and zero line
+            artist.remove()
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+        line.set_data(frame, values)
+        ax.relim()
+        ax.autoscale_view()
+        if rolled.any():
+            top = np.nanmax(values) if np.isfinite(values).any() else 1.0
+            bottom = min(0.0, np.nanmin(values)) if np.isfinite(values).any() else 0.0
+            ax.fill_between(frame, bottom, top, where=rolled, color="#e53e3e", alpha=0.25, step="mid",
+                            label="rolled back", linewidth=0)
+            ax.legend(loc="upper right", fontsize=7)
+        if zero_line:
+            ax.axhline(0.0, color="#c62828", linewidth=0.8, linestyle="--")
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        return buf.getvalue()
 
 
 def write_plots(clip_dir: Path, report: dict) -> list[Path]:

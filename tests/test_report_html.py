@@ -78,6 +78,23 @@ def test_plots_are_pngs_and_clearance_only_with_obstacles(tmp_path):
     assert "no obstacles: no clearance plot" in (out / "index.html").read_text()
 
 
+def test_a_reused_plot_figure_draws_what_a_new_one_does():
+    # The figures are kept from plot to plot: nothing of one plot (rolled-back bands,
+    # legend, limits) may show in the next.
+    from retarget import report_html
+
+    frame = np.arange(120)
+    quiet = (frame, np.linspace(0.0, 0.3, 120), np.zeros(120, bool))
+    busy = (frame, np.sin(frame / 9.0) * 40.0 + 5.0, (frame > 30) & (frame < 70))
+    args = ("clearance [m]", "min clearance", True)
+    report_html._figures.clear()
+    fresh = report_html._plot_png(*quiet, *args)
+    report_html._figures.clear()
+    fresh_busy = report_html._plot_png(*busy, *args)
+    assert report_html._plot_png(*quiet, *args) == fresh
+    assert report_html._plot_png(*busy, *args) == fresh_busy != fresh
+
+
 def test_bad_summary_names_the_file(tmp_path):
     (tmp_path / "summary.json").write_text('{"clips": [')
     with pytest.raises(ParseError, match=r"summary.json:1: invalid JSON"):
