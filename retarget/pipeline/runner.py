@@ -319,8 +319,9 @@ def _run_local(tasks, cfg, out, resume, workers, sink: "_Sink") -> None:
 
 
 # The thread pools of native code a clip may use: libigl's (mesh distance queries; all
-# cores by default), OpenMP's and the BLAS libraries'.
-NATIVE_THREAD_VARS = ("IGL_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+# cores by default), Mesa llvmpipe's (previews), OpenMP's and the BLAS libraries'.
+NATIVE_THREAD_VARS = ("IGL_NUM_THREADS", "LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                      "MKL_NUM_THREADS")
 
 
 @contextlib.contextmanager
