@@ -41,7 +41,8 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "IGL_NUM_THREADS"):
+THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "IGL_NUM_THREADS")  # set before numpy loads
+for _var in THREAD_VARS:
     os.environ.setdefault(_var, "1")  # one core per worker: the workers are the parallelism
 
 import argparse
@@ -96,7 +97,7 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(w) for w in args.workers.split(",")]
     print(f"os.cpu_count() = {os.cpu_count()}; native threads per process: "
-          + ", ".join(f"{k}={os.environ[k]}" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "IGL_NUM_THREADS")))
+          + ", ".join(f"{k}={os.environ[k]}" for k in THREAD_VARS))
     for name in args.pipelines.split(","):
         if name not in ("reach", "pin"):
             ap.error(f"--pipelines: unknown {name!r}; choices: reach, pin")

@@ -364,7 +364,7 @@ def _pool(slots: int, cfg: PipelineConfig, obstacles) -> cf.ProcessPoolExecutor:
     return cf.ProcessPoolExecutor(max_workers=slots, mp_context=multiprocessing.get_context("spawn"), **init)
 
 
-def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors, obstacles=None) -> None:
+def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors, obstacles) -> None:
     """Keep ``slots`` spawned processes busy, one clip each; ``collect`` each result.
 
     When a worker process dies (the OS killed it, native code crashed), the pool is
