@@ -24,7 +24,7 @@ its processes ``cores // workers``. A 1-worker ``retarget run`` leaves libigl al
 cores; ``IGL_NUM_THREADS=0 python bench/pipeline.py`` times that (0 = libigl's own
 default; the 2-worker runs then also use two libigl threads per process).
 
-    python bench/pipeline.py [--clips ../shared/data/cmu] [--pipelines reach,pin] [--workers 1,2]
+    python bench/pipeline.py [--source ../shared/data/cmu] [--pipelines reach,pin] [--workers 1,2]
                              [--repeat 1] [--runs 5] [--ceiling]
 
 ``--ceiling`` also prints what the machine itself gives the job in parallel: two
@@ -35,6 +35,24 @@ reach here (this shared machine gives about 1.9x, not 2x).
 ``--repeat N`` times a folder holding every clip N times (symlinks under other names)
 instead: a longer job shows the steady-state scaling. ``workers=2`` is this process
 plus one spawned one.
+
+``--library`` times a library-scale job instead, whole processes as a user runs them:
+
+    python bench/pipeline.py --library [--clips 105] [--workers 1,2] [--runs 1] [--dask]
+
+A temp folder of ``--clips`` clips (default 105) is made by copying the source clips
+(and their ASF files) under new subject numbers (``01_01.amc`` -> ``101_01.amc``,
+``101.asf``, ...). ``python -m retarget.cli.main run pipelines/foot_skate.toml --clips
+FOLDER --workers W --no-resume`` runs on it as a subprocess (the feet-only job, render
+off), timed by wall clock from process start to exit. It prints frames/s per worker
+count, where the time goes (the clips' stage timings from ``summary.json``: solve +
+check against the wall time times the workers) and the extrapolated time for 4 million
+frames at the 2-worker rate. ``--dask`` then starts a real ``dask scheduler`` and
+``dask worker`` (``--nworkers 2 --nthreads 1``, separate processes on 127.0.0.1, free
+ports, no dashboard), runs the same folder with ``--scheduler``, checks its outputs
+against the local 2-worker run (see :func:`outputs_of`), prints its throughput against
+local 2 workers and shuts the cluster down. ``--clips 10`` is a smoke run of a few
+tens of seconds.
 """
 
 from __future__ import annotations
@@ -47,9 +65,14 @@ for _var in THREAD_VARS:
 
 import argparse
 import compileall
+import json
 import multiprocessing
 import shutil
+import signal
+import socket
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -75,6 +98,8 @@ enabled = true
 enabled = false
 """
 REACH = ROOT / "pipelines" / "reach_avoid.toml"  # no [render] table: render off
+FEET = ROOT / "pipelines" / "foot_skate.toml"  # feet only, no [render] table: render off
+LIBRARY_FRAMES = 4_000_000  # a mocap library (the CMU database: ~2,500 clips, several million frames)
 
 
 def amc_bytes(out: Path) -> dict:
@@ -87,23 +112,39 @@ def main() -> None:
     # retarget's modules again at start (~50 ms each), a cost a normal install lacks.
     compileall.compile_dir(ROOT / "retarget", quiet=1)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--clips", type=Path, default=ROOT.parent / "shared" / "data" / "cmu")
+    ap.add_argument("--source", type=Path, default=ROOT.parent / "shared" / "data" / "cmu",
+                    help="the clips (a folder of .amc with their .asf)")
+    ap.add_argument("--library", action="store_true",
+                    help="time the library-scale case: --clips copies of the source clips, feet-only job, "
+                         "whole `retarget run` processes")
+    ap.add_argument("--clips", type=int, default=105, help="--library: clips in the library folder (>= 100 at scale)")
+    ap.add_argument("--dask", action="store_true",
+                    help="--library: also run on a real dask scheduler + dask worker on 127.0.0.1")
     ap.add_argument("--pipelines", default="reach,pin", help="which to time: reach, pin or both")
     ap.add_argument("--workers", default="1,2", help="worker counts to time, e.g. 1,2")
     ap.add_argument("--repeat", default="1", help="folder copies to time, e.g. 1,4 (1 = the folder as it is)")
-    ap.add_argument("--runs", type=int, default=5, help="timed runs per worker count")
+    ap.add_argument("--runs", type=int, default=None,
+                    help="timed runs per worker count (default 5; --library: 1)")
     ap.add_argument("--ceiling", action="store_true",
                     help="also time two independent 1-worker jobs at once (the machine's own ceiling)")
     args = ap.parse_args()
     counts = [int(w) for w in args.workers.split(",")]
     print(f"os.cpu_count() = {os.cpu_count()}; native threads per process: "
           + ", ".join(f"{k}={os.environ[k]}" for k in THREAD_VARS))
+    if args.library:
+        if args.clips < 1:
+            ap.error("--clips: needs at least 1 clip")
+        library(args.source.resolve(), args.clips, counts, max(1, args.runs or 1), args.dask)
+        return
+    if args.dask:
+        ap.error("--dask: only with --library")
+    args.runs = 5 if args.runs is None else args.runs
     for name in args.pipelines.split(","):
         if name not in ("reach", "pin"):
             ap.error(f"--pipelines: unknown {name!r}; choices: reach, pin")
         for n in [int(r) for r in args.repeat.split(",")]:
             with tempfile.TemporaryDirectory() as tmp:
-                time_folder(Path(tmp), name, args.clips.resolve(), n, counts, max(1, args.runs), args.ceiling)
+                time_folder(Path(tmp), name, args.source.resolve(), n, counts, max(1, args.runs), args.ceiling)
 
 
 def time_folder(tmp: Path, name: str, clips: Path, repeat: int, counts, runs: int, ceiling: bool) -> None:
@@ -192,6 +233,194 @@ def machine_ceiling(job_args, tmp: Path, runs: int):
     for p in procs:
         p.join()
     return alone, both
+
+
+# ------------------------------------------------------------------- library scale
+def make_library(source: Path, folder: Path, n: int) -> int:
+    """Copy the source clips into ``folder`` until it holds ``n`` (clip ``i`` is source
+    clip ``i % len`` in copy ``i // len``; copy ``k`` adds ``100 k`` to the subject
+    number, its ASF copied along). Returns the frames the library holds."""
+    amcs = sorted(source.glob("*.amc"))
+    if not amcs:
+        raise SystemExit(f"error: --source: no .amc files in {source}")
+    folder.mkdir()
+    frames = 0
+    for i in range(n):
+        amc, k = amcs[i % len(amcs)], i // len(amcs)
+        subject, trial = amc.stem.split("_", 1)
+        new = f"{int(subject) + 100 * (k + 1):02d}"  # 101_01: never a source name
+        shutil.copyfile(amc, folder / f"{new}_{trial}.amc")
+        if not (folder / f"{new}.asf").exists():
+            shutil.copyfile(source / f"{subject}.asf", folder / f"{new}.asf")
+        frames += _frames_in(amc)
+    return frames
+
+
+_frame_counts: dict = {}
+
+
+def _frames_in(amc: Path) -> int:
+    """Frames of an AMC clip: lines that are a bare integer (the frame numbers)."""
+    if amc not in _frame_counts:
+        with amc.open("rb") as f:
+            _frame_counts[amc] = sum(1 for line in f if line.strip().isdigit())
+    return _frame_counts[amc]
+
+
+def run_process(folder: Path, out: Path, *where: str) -> float:
+    """One ``retarget run`` of the feet job on ``folder`` as a subprocess; its wall time [s]."""
+    cmd = [sys.executable, "-m", "retarget.cli.main", "run", str(FEET), "--clips", str(folder),
+           "--out", str(out), "--no-resume", *where]
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if done.returncode not in (0, 1):  # 1: some clip failed, still a finished job
+        raise SystemExit(f"error: {' '.join(cmd)} exited {done.returncode}:\n{done.stderr[-2000:]}")
+    return wall
+
+
+def stage_seconds(out: Path) -> dict:
+    """The clips' stage timings summed over the job [s] (``summary.json`` ``clips[].timings``:
+    load, targets, solve, check, render, total; write = total - the others)."""
+    clips = json.loads((out / "summary.json").read_text())["clips"]
+    sums: dict = {}
+    for c in clips:
+        t = c.get("timings", {})
+        for k, v in t.items():
+            sums[k] = sums.get(k, 0.0) + v
+        sums["write"] = sums.get("write", 0.0) + t.get("total", 0.0) - sum(
+            v for k, v in t.items() if k != "total")
+    return sums
+
+
+# Fields that legitimately differ between two runs of the same job: how long things
+# took and which process did them (and, in summary.json, how the job was run).
+VOLATILE = {"seconds", "timings", "worker", "worker_deaths", "workers", "scheduler"}
+
+
+def _without(o, keys):
+    if isinstance(o, dict):
+        return {k: _without(v, keys) for k, v in o.items() if k not in keys}
+    if isinstance(o, list):
+        return [_without(v, keys) for v in o]
+    return o
+
+
+def outputs_of(out: Path) -> dict:
+    """What a run wrote, to compare two runs: every ``<clip>/<clip>.amc``, ``pipeline.toml``
+    and plot as bytes; ``report.json`` and ``summary.json`` parsed, without
+    :data:`VOLATILE` (report ``summary.seconds``; summary ``seconds``, ``workers``,
+    ``scheduler`` and each clip's ``timings`` and ``worker``). ``index.html`` and the
+    ``.done.json`` markers are left out: they show the same timings."""
+    got = {}
+    for p in sorted(out.glob("*/*")) + sorted(out.glob("*/plots/*")):
+        rel = str(p.relative_to(out))
+        if p.name == "report.json":
+            got[rel] = _without(json.loads(p.read_text()), VOLATILE)
+        elif p.is_file() and p.name != ".done.json":
+            got[rel] = p.read_bytes()
+    got["summary.json"] = _without(json.loads((out / "summary.json").read_text()), VOLATILE)
+    return got
+
+
+def library(source: Path, n: int, counts, runs: int, dask: bool) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        folder = tmp / "library"
+        frames = make_library(source, folder, n)
+        print(f"\nlibrary: {n} clips, {frames} frames (copies of {source}), {FEET.name} (feet only, render off), "
+              f"whole `retarget run` processes, {runs} run(s) per count")
+        walls: dict = {w: [] for w in counts}
+        stages: dict = {}
+        for _ in range(runs):
+            for w in counts:
+                out = tmp / f"out{w}"
+                shutil.rmtree(out, ignore_errors=True)
+                walls[w].append(run_process(folder, out, "--workers", str(w)))
+                stages[w] = stage_seconds(out)
+        outs = {w: outputs_of(tmp / f"out{w}") for w in counts}
+        for w in counts:
+            wall, st = min(walls[w]), stages[w]
+            work = st.get("solve", 0.0) + st.get("check", 0.0)
+            parts = ", ".join(f"{k} {st.get(k, 0.0):.1f}" for k in ("load", "targets", "solve", "check", "write"))
+            print(f"workers={w}: {wall:6.1f} s  {frames / wall:6.0f} frames/s   solve + check {work:.1f} s "
+                  f"summed over the clips = {work / (wall * w):.0%} of {w} x wall; wall x {w} / (solve + check) "
+                  f"= {wall * w / work:.1f}  (goal <= 2)\n           clip stages summed [s]: {parts}")
+        base = counts[0]
+        for w in counts[1:]:
+            print(f"speed-up {w} workers / {base}: {min(walls[base]) / min(walls[w]):.2f}x (goal for 2: >= 1.9x); "
+                  f"same outputs: {outs[w] == outs[base]}")
+        rate = frames / min(walls[counts[-1]])
+        print(f"{LIBRARY_FRAMES:,} frames at {counts[-1]} workers' rate: {LIBRARY_FRAMES / rate / 60:.1f} min "
+              f"(goal <= 10 min on 2 cores)")
+        if dask:
+            local = counts[-1]
+            wall = run_on_dask(folder, tmp / "outdask", nworkers=local)
+            same = outputs_of(tmp / "outdask") == outs[local]
+            print(f"dask (scheduler + {local} worker processes x 1 thread): {wall:6.1f} s  {frames / wall:6.0f} "
+                  f"frames/s = {min(walls[local]) / wall:.2f}x local {local} workers (goal >= 0.9x); "
+                  f"same outputs as local: {same}")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start(cmd: list, log: Path, env: dict) -> subprocess.Popen:
+    # a session of its own: its children (the nanny's worker processes) end with it
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("wb"), env=env, start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen, name: str, log: Path) -> None:
+    """SIGTERM (a clean close: the nanny stops its workers), SIGKILL after 30 s."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            print(f"warning: {name} did not stop within 30 s of SIGTERM: killed (log {log})")
+    for _ in range(100):  # the nanny's worker processes may take a moment more to exit
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)  # a child left behind
+    print(f"warning: {name} left a process behind 10 s after it exited: killed")
+
+
+def run_on_dask(folder: Path, out: Path, nworkers: int) -> float:
+    """Start ``dask scheduler`` and ``dask worker --nworkers N --nthreads 1`` on 127.0.0.1
+    (free ports, no dashboard), wait for the N workers, time ``retarget run --scheduler``
+    on ``folder`` and shut both down. Returns the run's wall time [s]."""
+    import distributed
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "IGL_NUM_THREADS": "1"}  # one clip per thread (docs/pipeline.md)
+    # the `dask` command of this interpreter's installation (the one users start clusters with)
+    beside = Path(sys.executable).with_name("dask")
+    dask = str(beside) if beside.is_file() else shutil.which("dask")
+    if dask is None:
+        raise SystemExit("error: --dask: no `dask` command (pip install 'dask[distributed]')")
+    logs = out.parent / "dask-scheduler.log", out.parent / "dask-worker.log"
+    scheduler = _start([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                       logs[0], env)
+    worker = None
+    try:
+        worker = _start([dask, "worker", address, "--host", "127.0.0.1",
+                         "--nworkers", str(nworkers), "--nthreads", "1", "--no-dashboard"], logs[1], env)
+        with distributed.Client(address, timeout="30s") as client:
+            client.wait_for_workers(nworkers, timeout=60)
+        return run_process(folder, out, "--scheduler", address)
+    finally:
+        if worker is not None:
+            _stop(worker, "dask worker", logs[1])
+        _stop(scheduler, "dask scheduler", logs[0])
 
 
 if __name__ == "__main__":

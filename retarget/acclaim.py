@@ -25,21 +25,25 @@ new text, the shortest that reads back exactly.
 from __future__ import annotations
 
 import array
+import contextlib
+import contextvars
 import functools
 import itertools
 import math
 import os
 import re
+import secrets
 import tempfile
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import numtext
 from .errors import ParseError, choices_text
-from .skeleton import ALL_DOFS, Motion, Skeleton
+from .ranges import MAX_VALUE, METRES_PER_UNIT_RANGE
+from .skeleton import ALL_DOFS, INCHES_TO_METRES, Motion, Skeleton
 
 #: Limits per file: what a sane capture can hold. Beyond them a file is refused with a
 #: one-line ParseError, so no input costs unbounded time or memory.
@@ -62,6 +66,7 @@ MSG_COUNT = "{what} needs {need} values, got {got}"
 MSG_UNKNOWN_BONE_AMC = "bone {bone} is not in the skeleton{hint}"
 MSG_LONG_LINE = "line of {n:,} characters: at most {limit:,} per line"
 MSG_LONG_NUMBER = "number of {n:,} characters: at most {limit} per number"
+MSG_RANGE = "{what} value {token} is out of range: at most {limit:,.0f} in magnitude"
 _PAIR = re.compile(r"\(\s*([^()\s]+)\s+([^()\s]+)\s*\)")
 _BONE_KEYS = ("id", "name", "direction", "length", "axis", "dof", "limits", "bodymass", "cofmass")
 _ROOT_KEYS = ("order", "axis", "position", "orientation")
@@ -148,6 +153,25 @@ def _numbers(tokens, n: int, what: str, path, line: int) -> list[float]:
     return [_number(t, path, line) for t in tokens]
 
 
+def _bounded(values: list[float], tokens, what: str, path, line: int) -> list[float]:
+    """``values`` when each is within :data:`MAX_VALUE` in magnitude (beyond it FK
+    could overflow), else a ParseError quoting the first that is not."""
+    for v, tok in zip(values, tokens):
+        if abs(v) > MAX_VALUE:
+            raise ParseError(path, line, MSG_RANGE.format(what=what, token=_quote(tok), limit=MAX_VALUE))
+    return values
+
+
+def _units_length(v: float, token: str, path, line: int) -> float:
+    """ASF ``:units length`` L, when 0.0254 / L metres per unit lies in METRES_PER_UNIT_RANGE."""
+    lo, hi = METRES_PER_UNIT_RANGE
+    if not INCHES_TO_METRES / hi <= v <= INCHES_TO_METRES / lo:
+        raise ParseError(path, line, f"units length {_quote(token)} is out of range: "
+                                     f"{INCHES_TO_METRES / hi:g} to {INCHES_TO_METRES / lo:g} "
+                                     f"({lo:g} to {hi:g} m per unit)")
+    return v
+
+
 def _order_token(token: str, path, line: int, what: str) -> str:
     t = token.upper()
     if not t or any(c not in "XYZ" for c in t) or len(set(t)) != len(t):
@@ -215,7 +239,7 @@ def parse_asf(text: str, path=None) -> Skeleton:
                     v = _number(t[1], path, n)
                     if v <= 0:
                         raise ParseError(path, n, f"units {name} must be positive, found {_quote(t[1])}")
-                    head[name] = v
+                    head[name] = _units_length(v, t[1], path, n) if name == "length" else v
                 else:
                     warnings.warn(ParseWarning(f"{_where(path, n)}: unknown unit {_quote(t[0])} skipped"), stacklevel=2)
         elif key == ":root":
@@ -255,7 +279,7 @@ def _parse_root(entries, root, path):
                 raise ParseError(path, n, MSG_COUNT.format(what="root axis", need=1, got=len(t) - 1))
             root["axis"] = _order_token(t[1], path, n, "root axis")
         elif k in ("position", "orientation"):
-            root[k] = _numbers(t[1:], 3, f"root {k}", path, n)
+            root[k] = _bounded(_numbers(t[1:], 3, f"root {k}", path, n), t[1:], f"root {k}", path, n)
         else:
             raise ParseError(path, n, f"unknown :root keyword {_quote(t[0])}; expected one of {', '.join(_ROOT_KEYS)}")
 
@@ -297,16 +321,17 @@ def _parse_bones(body, path) -> list[dict]:
             cur["name"] = t[1]
             cur["name_line"] = n
         elif k == "direction":
-            cur["direction"] = _numbers(t[1:], 3, "direction", path, n)
+            cur["direction"] = _bounded(_numbers(t[1:], 3, "direction", path, n), t[1:], "direction", path, n)
         elif k == "length":
-            (cur["length"],) = _numbers(t[1:], 1, "length", path, n)
+            (cur["length"],) = _bounded(_numbers(t[1:], 1, "length", path, n), t[1:], "length", path, n)
             if cur["length"] < 0:
                 raise ParseError(path, n, f"length must not be negative, found {_quote(t[1])}")
         elif k == "axis":
             if len(t) != 5:
                 raise ParseError(path, n, "axis needs 3 angles and an order (e.g. 'axis 0 0 20 XYZ'), "
                                           f"got {len(t) - 1} values")
-            cur["axis"] = (_numbers(t[1:4], 3, "axis", path, n), _order_token(t[4], path, n, "axis"))
+            cur["axis"] = (_bounded(_numbers(t[1:4], 3, "axis", path, n), t[1:4], "axis", path, n),
+                           _order_token(t[4], path, n, "axis"))
         elif k == "dof":
             toks = [x.lower() for x in t[1:]]
             bad = [x for x in toks if x not in ALL_DOFS]
@@ -529,7 +554,33 @@ def parse_amc(text: str, sk: Skeleton, path=None, fps: float = 120.0) -> Motion:
 
     The Motion carries the text (``Motion.source``) for :func:`format_amc`.
     """
-    return _AmcReader(text, sk, path).read(fps)
+    motion = _AmcReader(text, sk, path).read(fps)
+    _check_magnitudes(motion, path)
+    return motion
+
+
+def _check_magnitudes(motion: Motion, path) -> None:
+    """A ParseError at the first AMC value beyond :data:`MAX_VALUE` in magnitude
+    (in file units or the file's angle unit): beyond it FK could overflow. The arrays
+    are tested at once; only a clip that fails is searched for the line."""
+    angle_limit = np.deg2rad(MAX_VALUE) if motion.angle_unit == "deg" else MAX_VALUE
+    big = (np.abs(motion.angles) > angle_limit).any(axis=(1, 2)) | (np.abs(motion.root) > MAX_VALUE).any(axis=1)
+    if motion.translation is not None:
+        big |= (np.abs(motion.translation) > MAX_VALUE).any(axis=(1, 2))
+    if motion.stretch is not None:
+        big |= (np.abs(motion.stretch) > MAX_VALUE).any(axis=1)
+    src = motion.source
+    if not big.any() or src is None or src.frame_start is None:
+        return
+    f = int(np.flatnonzero(big)[0])
+    lo, hi = int(src.frame_start[f]), int(src.frame_start[f + 1])
+    first_line = src.text.count("\n", 0, lo) + 1
+    for k, line in enumerate(src.text[lo:hi].splitlines()[1:], start=first_line + 1):
+        parts = line.split("#")[0].split()
+        for tok in parts[1:]:
+            if abs(float(tok)) > MAX_VALUE:
+                raise ParseError(path, k, MSG_RANGE.format(what=_quote(parts[0]), token=_quote(tok),
+                                                          limit=MAX_VALUE))
 
 
 def _frame_limit(sk: Skeleton) -> int:
@@ -1155,7 +1206,13 @@ def amc_bytes(motion: Motion, sk: Skeleton) -> bytes:
         if not changed.any() and head == src.text[: src.body].encode("utf-8"):
             return src.text.encode("utf-8")
         if src.regular:
-            return head + _regular_body(src, new, changed, is_angle, motion.angle_unit)
+            # in chunks of frames (no value spans two frames: the same bytes), so the
+            # gather's per-value offsets stay bounded on a long clip (~10 kB a frame at once)
+            fs, T = src.frame_start, motion.n_frames
+            return head + b"".join(
+                _regular_body(replace(src, text=src.text[fs[a]:fs[min(T, a + WRITE_CHUNK_FRAMES)]], body=0),
+                              new[a:a + WRITE_CHUNK_FRAMES], changed[a:a + WRITE_CHUNK_FRAMES], is_angle,
+                              motion.angle_unit) for a in range(0, T, WRITE_CHUNK_FRAMES))
         return head + _edited_body(src, sk, new, changed, is_angle, motion.angle_unit).encode("utf-8")
     return _fresh_amc(motion, sk, src if isinstance(src, AmcSource) else None)
 
@@ -1167,6 +1224,10 @@ def _header_text(motion: Motion, src: AmcSource | None) -> str:
     nl = src.newline if src is not None else "\n"
     keys = [":FULLY-SPECIFIED", ":DEGREES" if motion.angle_unit == "deg" else ":RADIANS"]
     return nl.join(list(motion.header) + keys) + nl
+
+
+#: frames of a regular AMC body edited at a time (:func:`amc_bytes`)
+WRITE_CHUNK_FRAMES = 8192
 
 
 def _regular_body(src: AmcSource, new: np.ndarray, changed: np.ndarray, is_angle: np.ndarray, unit: str) -> bytes:
@@ -1285,8 +1346,8 @@ def write_amc(motion: Motion, sk: Skeleton, path) -> None:
     atomic_write_bytes(path, amc_bytes(motion, sk))
 
 
-def atomic_write_text(path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path, text: str, durable: bool = True) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"), durable)
 
 
 @functools.lru_cache(maxsize=1)
@@ -1297,19 +1358,75 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so readers see the old file or the whole new one."""
+def new_file_mode() -> int:
+    """The mode ``open(path, "w")`` gives a new file here: 0666 less the umask."""
+    return 0o666 & ~_umask()
+
+
+# Every temp file's name carries a token, ``.NAME.TOKEN-XXXXXXXX.tmp``: the run's (a
+# ``retarget run`` sets its lock's, :func:`temp_token_of`) or else this process's. So a
+# cleanup can delete exactly the temp files of a run it knows to be over, and never a
+# file of the user's or of a run still going (docs/pipeline.md, "What a run writes and deletes").
+TEMP_TOKEN_RE = re.compile(r"^[0-9a-f]{12}$")
+_PROCESS_TOKEN = secrets.token_hex(6)
+_RUN_TOKEN: contextvars.ContextVar = contextvars.ContextVar("retarget_temp_token", default=None)
+
+
+def temp_token() -> str:
+    """The token in the names of the temp files written now (12 hex digits)."""
+    return _RUN_TOKEN.get() or _PROCESS_TOKEN
+
+
+@contextlib.contextmanager
+def temp_token_of(token: str | None):
+    """Name the temp files written in this block (this thread) with ``token``; None keeps the current one."""
+    if token is not None and not TEMP_TOKEN_RE.match(token):
+        raise ValueError(f"temp token must be 12 hex digits, got {token!r}")
+    reset = _RUN_TOKEN.set(token or _RUN_TOKEN.get())
+    try:
+        yield
+    finally:
+        _RUN_TOKEN.reset(reset)
+
+
+def temp_prefix(name: str) -> str:
+    """``.NAME.TOKEN-``: how the temp file for a file ``name`` starts (mkstemp adds the rest)."""
+    return f".{name}.{temp_token()}-"
+
+
+def atomic_write_bytes(path, data: bytes, durable: bool = True) -> None:
+    """Write ``data`` to ``path`` so readers see the old file or the whole new one.
+
+    An OSError (a full disk: ENOSPC from the write, the fsync or the rename) names
+    ``path``, not the temp file, and leaves no temp file behind. ``durable=False``
+    skips the fsync (10-20 ms on a busy disk) for files that are redrawn whenever they
+    are found incomplete, such as the report plots.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise _naming(e, path) from None
     try:
         # mkstemp makes the file 0600; give it the mode a plain open() would (umask applies).
-        os.fchmod(fd, 0o666 & ~_umask())
+        os.fchmod(fd, new_file_mode())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise _naming(e, path) from None
         raise
+
+
+def _naming(e: OSError, path: Path) -> OSError:
+    """``e`` as the same OSError subclass, naming ``path`` (a write error such as ENOSPC
+    names no file; a rename error names the temp file)."""
+    if e.errno is None:
+        return e
+    return OSError(e.errno, e.strerror or os.strerror(e.errno), str(path))

@@ -53,6 +53,7 @@ import numpy as np
 
 from . import numtext
 from .errors import ParseError
+from .ranges import FPS_RANGE, MAX_VALUE, check_metres_per_unit
 from .skeleton import INCHES_TO_METRES, Motion, Skeleton
 
 #: Limits per file, as for ASF/AMC (README "Parser choices").
@@ -82,6 +83,7 @@ HUMAN_HEIGHT_M = 1.7
 
 MSG_NUMBER = "expected a number, found {token}"
 MSG_FINITE = "expected a finite number, found {token}"
+MSG_RANGE = "{what}value {token} is out of range: at most {limit:,.0f} in magnitude"
 
 
 def _quote(token: str) -> str:
@@ -271,6 +273,8 @@ def _parse_header(text: str, path) -> _Header:
             raise ParseError(path, ln, f"{expected}: " + MSG_NUMBER.format(token=_quote(tok))) from None
         if finite and not math.isfinite(v):
             raise ParseError(path, ln, f"{expected}: " + MSG_FINITE.format(token=_quote(tok)))
+        if finite and abs(v) > MAX_VALUE:  # beyond it FK could overflow
+            raise ParseError(path, ln, MSG_RANGE.format(what=f"{expected}: ", token=_quote(tok), limit=MAX_VALUE))
         return v, ln
 
     tok, ln, _ = take("HIERARCHY")
@@ -315,7 +319,7 @@ def _parse_header(text: str, path) -> _Header:
             if j.channels is not None:
                 raise ParseError(path, ln, f"joint {j.name} has a second CHANNELS line")
             ctok, cl, _ = take("the channel count")
-            if not ctok.isdecimal() or int(ctok) > 6:
+            if not ctok.isdecimal() or len(ctok) > 1 or int(ctok) > 6:  # (4,300 digits would not even convert)
                 raise ParseError(path, cl, f"CHANNELS of {j.name} needs a count 0..6, found {_quote(ctok)}")
             names = []
             for _ in range(int(ctok)):
@@ -401,6 +405,9 @@ def _parse_header(text: str, path) -> _Header:
         raise ParseError(path, ft_line, "Frame Time: " + MSG_NUMBER.format(token=_quote(tok))) from None
     if not (math.isfinite(ft) and ft > 0):
         raise ParseError(path, ft_line, f"Frame Time: must be a positive number of seconds, found {_quote(tok)}")
+    if not 1.0 / FPS_RANGE[1] <= ft <= 1.0 / FPS_RANGE[0]:
+        raise ParseError(path, ft_line, f"Frame Time: {_quote(tok)} s is out of range: {1.0 / FPS_RANGE[1]:g} to "
+                                        f"{1.0 / FPS_RANGE[0]:g} s ({FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} frames/s)")
     rest = text[:body].rsplit(tok, 1)[-1].split()
     if rest:
         raise ParseError(path, ft_line, f"the frame values start on the line after Frame Time, found {_quote(rest[0])}")
@@ -541,7 +548,7 @@ UNITS_RULE = ("the unit of m, dm, CMU 1/0.45 inch, inch, cm, mm that puts the re
 def _units(vectors, parents, metres_per_unit) -> dict:
     h = rest_height(vectors, parents)
     if metres_per_unit is not None:
-        L = INCHES_TO_METRES / float(metres_per_unit)
+        L = INCHES_TO_METRES / check_metres_per_unit(metres_per_unit)
         unit, guessed = "given", False
     else:
         unit, L = guess_units(h)
@@ -579,9 +586,14 @@ def _parse_values(text: str, head: _Header, path) -> tuple[np.ndarray, np.ndarra
     data = body.encode("utf-8")
     arr = np.frombuffer(data, np.uint8)
     space = arr <= 32  # space, tab, CR, LF and other control bytes separate numbers
-    # token edges alternate start, end, start, ... (the text is padded with separators)
-    edges = np.flatnonzero(np.diff(np.concatenate([[1], space.view(np.int8), [1]])))
-    starts, ends = edges[0::2], edges[1::2]
+    # a token starts at a non-separator after a separator (or the text's start) and ends
+    # before a separator (or the text's end); bool masks, not an int64 diff of the text
+    word = ~space
+    first, last = word.copy(), word.copy()
+    first[1:] &= space[:-1]
+    last[:-1] &= space[1:]
+    starts, ends = np.flatnonzero(first), np.flatnonzero(last) + 1
+    del word, first, last
     newlines = np.flatnonzero(arr == 10)
     tok_line = np.searchsorted(newlines, starts)  # 0-based line of each token, from the body's first line
     per_line = np.bincount(tok_line, minlength=len(newlines) + 1)
@@ -616,6 +628,12 @@ def _parse_values(text: str, head: _Header, path) -> tuple[np.ndarray, np.ndarra
             i = int(bad[0])
             tok = data[starts[i]: ends[i]].decode("utf-8", "replace")
             raise ParseError(path, head.body_line + int(tok_line[i]), MSG_FINITE.format(token=_quote(tok)))
+        big = np.flatnonzero(np.abs(values) > MAX_VALUE)  # beyond it FK could overflow
+        if big.size:
+            i = int(big[0])
+            tok = data[starts[i]: ends[i]].decode("utf-8", "replace")
+            raise ParseError(path, head.body_line + int(tok_line[i]),
+                             MSG_RANGE.format(what="", token=_quote(tok), limit=MAX_VALUE))
     tokens = np.stack([starts, ends], axis=1) if C else np.zeros((0, 2), np.int64)
     if not body.isascii():  # byte offsets are character offsets only for ASCII
         tokens = None

@@ -13,11 +13,13 @@ clip takes (``[output] format``):
 
 from __future__ import annotations
 
+import fnmatch
 from pathlib import Path
 
 from .acclaim import atomic_write_bytes, format_asf, read_amc, read_asf, write_amc
 from .bvh import is_bvh, read_bvh, read_bvh_skeleton, write_bvh
-from .errors import RetargetError
+from .errors import ConfigError, RetargetError
+from .ranges import check_metres_per_unit
 from .skeleton import INCHES_TO_METRES, Motion, Skeleton
 
 FORMATS = ("same", "amc", "bvh")
@@ -29,12 +31,33 @@ def is_clip(path) -> bool:
     return Path(path).suffix.lower() in SUFFIXES
 
 
+def clip_patterns(key: str, value) -> tuple | None:
+    """A ``clips = [...]`` key of a ``[[contacts]]`` or ``[[obstacles]]`` entry, validated:
+    a non-empty list of clip names or fnmatch patterns (``"90_02"``, ``"02_*"``), or None
+    (the key omitted: every clip). A bad value raises ConfigError(key)."""
+    if value is None:
+        return None
+    if not isinstance(value, (list, tuple)) or not value or not all(isinstance(c, str) and c for c in value):
+        raise ConfigError(key, f"must be a list of clip names or patterns (e.g. [\"90_02\", \"02_*\"]), "
+                          f"got {value!r}", value=value)
+    return tuple(value)
+
+
+def applies_to(patterns, clip: str) -> bool:
+    """Whether an entry limited to ``patterns`` (None: every clip) is meant for the clip
+    named ``clip`` (its file's base name, case-sensitive); an empty ``clip`` (a library
+    call that names none) takes every entry."""
+    return patterns is None or not clip or any(fnmatch.fnmatchcase(clip, p) for p in patterns)
+
+
 def read_skeleton_file(path, metres_per_unit: float | None = None) -> Skeleton:
     """The skeleton of an ``.asf`` or a ``.bvh`` file.
 
     metres_per_unit : [m per file unit] overrides the ASF's ``:units length`` or the
         BVH unit guess (``retarget.bvh_read.guess_units``); None keeps them
     """
+    if metres_per_unit is not None:
+        check_metres_per_unit(metres_per_unit)  # outside it, FK in metres could overflow
     if is_bvh(path):
         return read_bvh_skeleton(path, metres_per_unit)
     sk = read_asf(path)

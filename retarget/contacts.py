@@ -18,14 +18,14 @@ ends. ``blend_frames = 0`` switches hard. Ramps are clipped to the clip.
 
 from __future__ import annotations
 
-import fnmatch
-
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .clips import applies_to, clip_patterns
 from .errors import ConfigError, SkeletonError, choices_text
+from .ranges import MAX_BLEND_FRAMES, MAX_VALUE
 from .ik import ContactTargets
 from .names import resolve_bone
 
@@ -64,7 +64,7 @@ class ContactSpec:
 
     def applies_to(self, clip: str) -> bool:
         """Whether this contact is meant for the clip named ``clip`` (its AMC base name)."""
-        return self.clips is None or not clip or any(fnmatch.fnmatchcase(clip, p) for p in self.clips)
+        return applies_to(self.clips, clip)
 
     @property
     def key(self) -> str:
@@ -79,26 +79,59 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
 
 
+# Target files read in this process: (resolved path, size, mtime_ns) -> (frames, targets,
+# lines), read-only. Validation, each skeleton's check and each clip's contacts read a
+# file once per process, not once each; an edited file is read again.
+_target_files: dict = {}
+
+
 def read_target_file(path: Path, key: str):
     """A per-frame target CSV -> frames (K,) int sorted, targets (K, 3) [m], lines (K,) 1-based.
 
     Rows are ``frame,x,y,z`` (frame 0-based, metres); one header line, blank lines and
-    ``#`` comments are allowed. Any bad row raises ConfigError(key, "FILE:LINE: ...").
+    ``#`` comments are allowed. Bad rows raise one ConfigError(key, "FILE:LINE: ...")
+    naming every one of them (:func:`rows_error`). A file is parsed once per process
+    (the arrays returned are shared and read-only); a bad file is parsed again each time.
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        st = path.stat()
+        ident = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        ident = None  # the read below says why
+    if ident in _target_files:
+        return _target_files[ident]
+    got = _parse_target_file(path, key)
+    for a in got:
+        a.flags.writeable = False
+    if ident is not None:
+        if len(_target_files) >= 64:
+            _target_files.clear()
+        _target_files[ident] = got
+    return got
+
+
+def _parse_target_file(path: Path, key: str):
+    """:func:`read_target_file` without the cache."""
+    try:
+        data = path.read_bytes()
     except OSError as err:
         raise ConfigError(key, f"cannot read {path}: {err.strerror or err}", value=str(path)) from err
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        ln = data[: err.start].count(b"\n") + 1
+        raise ConfigError(key, f"{path.name}:{ln}: not UTF-8 text (byte 0x{data[err.start]:02x}), expected a CSV "
+                          "of frame,x,y,z rows", value=str(path)) from None
     frames, rows, lines = [], [], []
     seen: dict[int, int] = {}
+    bad_rows: list[tuple[int, str]] = []  # (line, message): every bad row is reported, not the first only
     header_allowed = True
     for ln, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
         fields = [f.strip() for f in line.split(",")]
-        where = f"{path.name}:{ln}"
         numeric = True
         try:
             vals = [float(f) for f in fields]
@@ -108,31 +141,69 @@ def read_target_file(path: Path, key: str):
             header_allowed = False
             continue
         header_allowed = False
-        if len(fields) != 4:
-            raise ConfigError(key, f"{where}: expected 4 values frame,x,y,z, got {len(fields)}: {line!r}", value=line)
-        if not numeric:
-            bad = next(f for f in fields if not _parses(f))
-            raise ConfigError(key, f"{where}: {bad!r} is not a number", value=line)
-        try:
-            frame = int(fields[0])
-        except ValueError:
-            raise ConfigError(key, f"{where}: frame {fields[0]!r} must be a whole number", value=line) from None
-        if frame < 0:
-            raise ConfigError(key, f"{where}: frame {frame} must be >= 0 (frames are 0-based)", value=line)
-        xyz = vals[1:]
-        if not np.all(np.isfinite(xyz)):
-            raise ConfigError(key, f"{where}: target {fields[1:]} must be finite numbers [m]", value=line)
-        if frame in seen:
-            raise ConfigError(key, f"{where}: frame {frame} already given on line {seen[frame]}", value=line)
+        problem = _row_problem(fields, vals if numeric else None, line, seen)
+        if problem:
+            bad_rows.append((ln, f"{path.name}:{ln}: {problem}"))
+            continue
+        frame = int(fields[0])
         seen[frame] = ln
         frames.append(frame)
-        rows.append(xyz)
+        rows.append(vals[1:])
         lines.append(ln)
+    if bad_rows:
+        raise rows_error(key, bad_rows, str(path))
     if not frames:
         raise ConfigError(key, f"{path.name}: no rows frame,x,y,z", value=str(path))
     order = np.argsort(frames, kind="stable")
     return (np.asarray(frames, np.int64)[order], np.asarray(rows, np.float64)[order],
             np.asarray(lines, np.int64)[order])
+
+
+def _row_problem(fields: list, vals: list | None, line: str, seen: dict) -> str:
+    """What is wrong with one CSV row ("" when nothing): fields as split, vals their floats
+    (None when some field is not a number), seen: frame -> line of the rows read so far."""
+    if len(fields) != 4:
+        return f"expected 4 values frame,x,y,z, got {len(fields)}: {_quote(line)}"
+    if vals is None:
+        return f"{_quote(next(f for f in fields if not _parses(f)))} is not a number"
+    try:
+        frame = int(fields[0])
+    except ValueError:
+        return f"frame {_quote(fields[0])} must be a whole number"
+    if frame < 0:
+        return f"frame {frame} must be >= 0 (frames are 0-based)"
+    if not np.all(np.isfinite(vals[1:])):
+        return f"target {[f if len(f) <= 24 else f[:24] + '...' for f in fields[1:]]} must be finite numbers [m]"
+    if max(map(abs, vals[1:])) > MAX_VALUE:  # as any number of a pipeline file: keeps FK arithmetic finite
+        return f"target {[f if len(f) <= 24 else f[:24] + '...' for f in fields[1:]]} is out of range: at most " \
+               f"{MAX_VALUE:,.0f} m in magnitude"
+    if frame in seen:
+        return f"frame {frame} already given on line {seen[frame]}"
+    return ""
+
+
+MAX_LISTED_ROWS = 100  # bad rows given in full in one error; the rest are counted, with their lines
+
+
+def rows_error(key: str, bad_rows: list, value=None) -> ConfigError:
+    """One ConfigError for every bad row of a file: the row's own message when there is one,
+    else ``N bad rows: msg; msg; ...`` (the first MAX_LISTED_ROWS in full, then how many
+    more and on which lines).
+
+    bad_rows : [(line, "FILE:LINE: message"), ...] in file order
+    """
+    if len(bad_rows) == 1:
+        return ConfigError(key, bad_rows[0][1], value=value)
+    shown = "; ".join(m for _, m in bad_rows[:MAX_LISTED_ROWS])
+    rest = bad_rows[MAX_LISTED_ROWS:]
+    if rest:
+        shown += f"; and {len(rest)} more on lines {rest[0][0]}..{rest[-1][0]}"
+    return ConfigError(key, f"{len(bad_rows)} bad rows: {shown}", value=value)
+
+
+def _quote(text: str, limit: int = 80) -> str:
+    """``repr`` of a token, cut to ``limit`` characters (a message stays one readable line)."""
+    return repr(text) if len(text) <= limit else f"{text[:limit]!r}... ({len(text):,} characters)"
 
 
 def _parses(text: str) -> bool:
@@ -182,6 +253,9 @@ def _validate_one(table, i: int, sk, base_dir: Path) -> ContactSpec:
     blend = table.get("blend_frames", DEFAULT_BLEND_FRAMES)
     if not _is_int(blend) or blend < 0:
         raise ConfigError(f"{key}.blend_frames", f"must be a whole number >= 0, got {blend!r}", value=blend)
+    if blend > MAX_BLEND_FRAMES:
+        raise ConfigError(f"{key}.blend_frames", f"must be at most {MAX_BLEND_FRAMES:,} frames, got {blend!r}",
+                          value=blend)
     name = table.get("name", table["effector"])
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{key}.name", f"must be a non-empty string, got {name!r}", value=name)
@@ -194,13 +268,7 @@ def _validate_one(table, i: int, sk, base_dir: Path) -> ContactSpec:
         raise ConfigError(key, f"needs exactly one of target, target_file, pin = true; got {got}",
                           choices=TARGET_KINDS)
     kind = given[0]
-    clips = table.get("clips")
-    if clips is not None:
-        if (not isinstance(clips, (list, tuple)) or not clips
-                or not all(isinstance(c, str) and c for c in clips)):
-            raise ConfigError(f"{key}.clips", f"must be a list of clip names or patterns (e.g. [\"90_02\", "
-                              f"\"02_*\"]), got {clips!r}", value=clips)
-        clips = tuple(clips)
+    clips = clip_patterns(f"{key}.clips", table.get("clips"))
     common = dict(index=i, effector=effector, start=start, window=window, kind=kind, blend_frames=int(blend),
                   name=name, clips=clips)
     if kind == "target":
@@ -261,11 +329,14 @@ def blend_ramps(frames: np.ndarray, n_frames: int, blend: int):
     breaks = np.flatnonzero(np.diff(frames) > 1)
     first = np.concatenate([[0], breaks + 1])  # index of each run's first frame
     last = np.concatenate([breaks, [len(frames) - 1]])
-    k = np.arange(1, blend + 1)  # distance from the run, 1..B
-    w = smoothstep_ramp(blend)[::-1]  # weight at distance k
+    # distance from the run, 1..B; no farther than the clip is long (a longer ramp's far
+    # end lies outside it anyway, and a huge B must not allocate B frames per run)
+    k = np.arange(1, min(blend, n_frames) + 1)
+    x = (blend + 1 - k) / (blend + 1)  # smoothstep_ramp(blend)[::-1][:len(k)], bit for bit
+    w = x * x * (3.0 - 2.0 * x)  # weight at distance k
     cand_f = [frames, (frames[first][:, None] - k).ravel(), (frames[last][:, None] + k).ravel()]
     cand_w = [np.ones(len(frames)), np.tile(w, len(first)), np.tile(w, len(last))]
-    cand_s = [np.arange(len(frames)), np.repeat(first, blend), np.repeat(last, blend)]
+    cand_s = [np.arange(len(frames)), np.repeat(first, len(k)), np.repeat(last, len(k))]
     f, wt, src = (np.concatenate(c) for c in (cand_f, cand_w, cand_s))
     keep = (f >= 0) & (f < n_frames)
     f, wt, src = f[keep], wt[keep], src[keep]
@@ -293,10 +364,10 @@ def resolve_contacts(specs, sk, motion, clip: str = "") -> list[ContactTargets]:
             inside = (s.file_frames >= lo) & (s.file_frames <= hi) if s.window else np.ones(len(s.file_frames), bool)
             beyond = s.file_frames[inside] >= T
             if np.any(beyond):
-                ln = int(s.file_lines[inside][beyond][0])
-                fr = int(s.file_frames[inside][beyond][0])
-                raise ConfigError(f"{s.key}.target_file", f"{Path(s.path).name}:{ln}: frame {fr} is outside "
-                                  f"{where}({T} frames: 0..{T - 1})", value=fr)
+                order = np.argsort(s.file_lines[inside][beyond], kind="stable")  # in file order
+                bad = [(int(ln), f"{Path(s.path).name}:{ln}: frame {fr} is outside {where}({T} frames: 0..{T - 1})")
+                       for ln, fr in zip(s.file_lines[inside][beyond][order], s.file_frames[inside][beyond][order])]
+                raise rows_error(f"{s.key}.target_file", bad, s.path)
             frames, targets = s.file_frames[inside], s.file_targets[inside]
             if not len(frames):
                 raise ConfigError(f"{s.key}.target_file", f"{Path(s.path).name} lists no frame inside the "

@@ -60,6 +60,7 @@ leg blended back in and out over ``blend_frames``) and reported ``restored``.
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -67,6 +68,7 @@ import numpy as np
 from .contacts import smoothstep_ramp
 from .errors import ConfigError, SkeletonError, choices_text
 from .ik import ContactTargets
+from .ranges import MAX_BLEND_FRAMES
 
 UP_AXES = ("x", "y", "z")
 PIN_MODES = ("median", "first")
@@ -153,6 +155,9 @@ class FeetConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "min_frames" else 0):
                 low = 1 if key == "min_frames" else 0
                 raise _bad(key, f"must be a whole number >= {low}, got {v!r}", v)
+        if self.blend_frames > MAX_BLEND_FRAMES:  # its ramps hold that many weights per plant
+            raise _bad("blend_frames", f"must be at most {MAX_BLEND_FRAMES:,} frames, got {self.blend_frames!r}",
+                       self.blend_frames)
         if self.ground_m is not None:
             self._number("ground_m")
         self._number("ground_percentile")
@@ -299,12 +304,49 @@ class FootPlants:
 
 
 # -------------------------------------------------------------------------- detection
-def _end_paths(sk, motion, bones) -> np.ndarray:
-    """(T, K, 3) [m] world END positions of ``bones``."""
-    from .kinematics import motion_fk
+#: frames per FK call: a whole long clip's FK holds (T, J, 3, 3) rotations; only the
+#: few foot points are kept
+FK_CHUNK_FRAMES = 8192
 
-    pose = motion_fk(sk, motion)
-    return pose.end[:, [sk.bone(b) for b in bones]] * sk.metres_per_unit
+
+def _fk_points(sk, motion, ends, starts=()) -> tuple:
+    """(T, K, 3) [file units] world END positions of the bone indices ``ends`` and (T, L, 3)
+    START positions of ``starts``, from FK in chunks of FK_CHUNK_FRAMES frames."""
+    from .kinematics import forward_kinematics
+
+    T = motion.n_frames
+    end, start = np.empty((T, len(ends), 3)), np.empty((T, len(starts), 3))
+    for a in range(0, T, FK_CHUNK_FRAMES):
+        sl = slice(a, min(T, a + FK_CHUNK_FRAMES))
+        tr = None if motion.translation is None else motion.translation[sl]
+        st = None if motion.stretch is None else motion.stretch[sl]
+        pose = forward_kinematics(sk, motion.root[sl], motion.angles[sl], tr, st)
+        end[sl], start[sl] = pose.end[:, list(ends)], pose.start[:, list(starts)]
+    return end, start
+
+
+def _end_paths(sk, motion, bones, ends=None) -> np.ndarray:
+    """(T, K, 3) [m] world END positions of ``bones``.
+
+    ends : (T, J, 3) [m] every bone's end on ``motion`` when the caller has them
+        (``ik.continuity.bone_ends_m``: the same FK, so the same values): no FK here
+    """
+    idx = [sk.bone(b) for b in bones]
+    if ends is not None:
+        return ends[:, idx]
+    return _fk_points(sk, motion, idx)[0] * sk.metres_per_unit
+
+
+def _ends_and_starts(sk, motion, ends_of, starts_of, ends=None) -> tuple:
+    """(T, K, 3) [m] END positions of the bone indices ``ends_of`` and (T, L, 3) [m] START
+    positions of ``starts_of``: one FK, or none with ``ends`` ((T, J, 3) [m], as
+    :func:`_end_paths`) on a motion without translation dofs, where a bone starts at its
+    parent's end (the root bone starts where it ends)."""
+    if ends is None or motion.translation is not None:
+        end, start = _fk_points(sk, motion, ends_of, starts_of)
+        return end * sk.metres_per_unit, start * sk.metres_per_unit
+    parents = [b if sk.parents[b] < 0 else int(sk.parents[b]) for b in starts_of]
+    return ends[:, list(ends_of)], ends[:, parents]
 
 
 def _runs(mask: np.ndarray):
@@ -324,13 +366,29 @@ def _merged_runs(mask: np.ndarray, gap: int, min_frames: int) -> list:
     return list(zip(first[long].tolist(), last[long].tolist()))
 
 
+_FLOOR_CHUNK = 4096  # frames per block of windows: memory ~ chunk x window floats
+
+
 def _floor(height: np.ndarray, window: int, percentile: float) -> np.ndarray:
-    """(T,) [m] the low ``percentile`` of ``height`` over ``window`` frames around each frame."""
+    """(T,) [m] the low ``percentile`` of ``height`` over ``window`` frames around each frame.
+
+    The window is ``window | 1`` frames centred on the frame, the clip's first and last
+    heights repeated past its ends; the value is the window's element of rank
+    ``int(size * percentile / 100)`` (no interpolation), as scipy.ndimage's
+    ``percentile_filter(mode="nearest")`` gives, whose import would cost every worker
+    process ~0.2 s (scipy's docstring processing) for this one call.
+    """
     if window <= 1 or window >= len(height):
         return np.full(len(height), np.percentile(height, percentile) if len(height) else 0.0)
-    from scipy.ndimage import percentile_filter
-
-    return percentile_filter(height, percentile, size=window | 1, mode="nearest")
+    size = window | 1
+    rank = size - 1 if percentile >= 100.0 else int(float(size) * percentile / 100.0)
+    padded = np.pad(np.asarray(height, float), size // 2, mode="edge")
+    out = np.empty(len(height))
+    for a in range(0, len(height), _FLOOR_CHUNK):
+        b = min(a + _FLOOR_CHUNK, len(height))
+        windows = np.lib.stride_tricks.sliding_window_view(padded[a:b + size - 1], size)
+        out[a:b] = np.partition(windows, rank, axis=-1)[:, rank]
+    return out
 
 
 def _horizontal_speed(P: np.ndarray, horiz: list, fps: float) -> np.ndarray:
@@ -368,17 +426,19 @@ def _split(xy: np.ndarray, a: int, b: int, config: FeetConfig) -> list:
     return _split(xy, a, c - 1, config) + _split(xy, c + cut, b, config)
 
 
-def detect(sk, motion, config: FeetConfig) -> FootPlants:
+def detect(sk, motion, config: FeetConfig, ends=None) -> FootPlants:
     """The foot plants of a clip with their contacts (:class:`FootPlants`; no plants when
     disabled): :func:`find`, then :func:`hold`.
 
     sk, motion : the clip whose feet are detected and pinned (targets [m] in its world)
+    ends : (T, J, 3) [m] the bone ends of ``motion`` when the caller has them (one FK
+        of the clip shared by every stage, ``ik.continuity.bone_ends_m``)
     """
-    plants = find(sk, motion, config)
-    return hold(sk, motion, plants, config) if config.enabled else plants
+    plants = find(sk, motion, config, ends)
+    return hold(sk, motion, plants, config, ends) if config.enabled else plants
 
 
-def find(sk, motion, config: FeetConfig) -> FootPlants:
+def find(sk, motion, config: FeetConfig, ends=None) -> FootPlants:
     """The stretches of every foot point and their pins, without contacts (the detection
     of the module docstring; :func:`hold` fits them to the legs' reach and adds contacts)."""
     if not config.enabled:
@@ -388,7 +448,7 @@ def find(sk, motion, config: FeetConfig) -> FootPlants:
     T = motion.n_frames
     F, points = len(config.feet), config.points
     bones = [config.point_bone(f, pt) for f in range(F) for pt in points]
-    P = _end_paths(sk, motion, bones).reshape(T, F, len(points), 3)
+    P = _end_paths(sk, motion, bones, ends).reshape(T, F, len(points), 3)
     up = config.up
     horiz = [a for a in range(3) if a != up]
     height = P[..., up]
@@ -407,8 +467,9 @@ def find(sk, motion, config: FeetConfig) -> FootPlants:
             limit = config.height_m if pt == "toe" else config.ankle_height_m
             planted = (height[:, f, k] - floor <= limit) & (speed[:, f, k] < config.speed_mps)
             pieces = []
+            xy = P[:, f, k][:, horiz]  # (T, 2): once per point, not per stretch
             for a, b in _merged_runs(planted, config.gap_frames, config.min_frames):
-                pieces += _split(P[:, f, k][:, horiz], a, b, config)
+                pieces += _split(xy, a, b, config)
             found[pt] = pieces
         plants += _foot_plants(config, f, found, P[:, f], ground)
     point_bones = tuple((config.feet[f], config.point_bone(f, pt), config.start[f]) for f in range(F) for pt in points)
@@ -454,22 +515,45 @@ def _chained_pins(plants: list, position, mode: str, up: int, ground: float, anc
     by_name = {p.name: p for p in plants}
     if anchor_pins is None:
         left = sorted(plants, key=lambda p: (-(p.last - p.first), p.point != "toe"))  # longest; toes on ties
-        while left:
-            anchor = left.pop(0)
+        overlapping = _overlap_index(left)
+        taken = np.zeros(len(left), bool)
+        for i, anchor in enumerate(left):
+            if taken[i]:
+                continue
+            taken[i] = True
             seg = position(anchor, np.arange(anchor.first, anchor.last + 1))
             pin = np.median(seg, axis=0) if mode == "median" else seg[0].copy()
             chain = {anchor.name: (pin, -1 if mode == "median" else anchor.first, "")}
-            grown = True
-            while grown:
-                grown = False
-                for p in list(left):
+            # Passes over the plants left, in order, each adding every plant that overlaps
+            # a plant of the chain on the other point (partner: the first such in the
+            # chain), until a pass adds none. Only plants overlapping the chain can join,
+            # so each pass visits those, in ``left`` order (a heap): one that overlaps a plant
+            # added in the pass is visited later in it, or in the next pass if it came before.
+            now = sorted(j for j in overlapping(i) if not taken[j])
+            later = []
+            while now:
+                heapq.heapify(now)
+                seen = set(now)
+                while now:
+                    j = heapq.heappop(now)
+                    p = left[j]
+                    if taken[j]:
+                        continue
                     partner = next((q for q in chain if _overlap(by_name[q], p) > 0 and
                                     by_name[q].point != p.point), None)
                     if partner is None:
-                        continue
+                        continue  # no partner yet (one joining later puts it in the next pass)
                     chain[p.name] = _follow(p, by_name[partner], chain[partner][0], position)
-                    left.remove(p)
-                    grown = True
+                    taken[j] = True
+                    for k in overlapping(j):
+                        if taken[k]:
+                            continue
+                        if k < j:
+                            later.append(k)  # visited already in this pass: again in the next
+                        elif k not in seen:
+                            seen.add(k)
+                            heapq.heappush(now, k)
+                now, later = sorted(set(k for k in later if not taken[k])), []
             out.update(_lifted(chain, up, ground))
         return out
     pending = list(plants)
@@ -486,6 +570,23 @@ def _chained_pins(plants: list, position, mode: str, up: int, ground: float, anc
                 continue
             pending.remove(p)
     return _lifted(chain, up, ground)
+
+
+def _overlap_index(plants: list):
+    """``overlapping(i)``: indices of the plants of ``plants`` whose frames overlap plant i's."""
+    first = np.array([p.first for p in plants], np.int64)
+    last = np.array([p.last for p in plants], np.int64)
+    order = np.argsort(first, kind="stable")
+    firsts = first[order]
+    longest = int((last - first).max(initial=0))
+
+    def overlapping(i: int) -> list:
+        # a plant overlapping i starts no earlier than first[i] - longest and no later than last[i]
+        a, b = np.searchsorted(firsts, [first[i] - longest, last[i] + 1])
+        js = order[a:b]
+        return [int(j) for j in js if j != i and last[j] >= first[i]]
+
+    return overlapping
 
 
 def _overlap(p: Plant, q: Plant) -> int:
@@ -524,7 +625,7 @@ REACH_FRACTION = 0.99
 MAX_FIT_ROUNDS = 20
 
 
-def hold(sk, motion, plants: FootPlants, config: FeetConfig) -> FootPlants:
+def hold(sk, motion, plants: FootPlants, config: FeetConfig, ends=None) -> FootPlants:
     """The plants with their contacts (:func:`with_contacts`), each trimmed to the frames
     where every goal of it is within reach.
 
@@ -536,14 +637,20 @@ def hold(sk, motion, plants: FootPlants, config: FeetConfig) -> FootPlants:
     has no unreachable goal within ``blend_frames`` (so its ramps are clear too); shorter
     than ``min_frames`` it is left alone, with the reason. Trimming changes the goals of
     the foot's other point, so this repeats until nothing changes.
-    """
-    from .kinematics import motion_fk
 
+    ends : (T, J, 3) [m] the bone ends of ``motion`` when the caller has them (else one FK
+        here, shared by every round)
+    """
     T, B = motion.n_frames, config.blend_frames
-    pose = motion_fk(sk, motion)
     mpu = sk.metres_per_unit
+    # FK of the plants' points and of their chains' starts only (index k of each bone list)
+    point_bones = sorted({sk.bone(p.bone) for p in plants.plants})
+    chain_starts = sorted({sk.chain(p.start, p.bone)[0] for p in plants.plants})
+    if ends is None:  # every round's contacts start from the input's foot points: one FK for all
+        ends = _fk_points(sk, motion, range(sk.n_bones))[0] * mpu
+    end, start = _ends_and_starts(sk, motion, point_bones, chain_starts, ends)  # [m]
     for _ in range(MAX_FIT_ROUNDS):
-        held = with_contacts(sk, motion, plants, B, config.floor)
+        held = with_contacts(sk, motion, plants, B, config.floor, ends)
         rows = list(held.plants)
         changed = False
         for i, p in enumerate(rows):
@@ -552,19 +659,23 @@ def hold(sk, motion, plants: FootPlants, config: FeetConfig) -> FootPlants:
             c = p.contact
             chain = sk.chain(p.start, p.bone)
             reach = REACH_FRACTION * float(np.sum(sk.length[chain])) * mpu
-            p_in = pose.end[c.frames, sk.bone(p.bone)] * mpu
+            p_in = end[c.frames, point_bones.index(sk.bone(p.bone))]
             goal = p_in + c.weights()[:, None] * (c.target - p_in)
-            base = pose.start[c.frames, chain[0]] * mpu
+            base = start[c.frames, chain_starts.index(chain[0])]
             dist = np.linalg.norm(goal - base, axis=1)
             # no further than the input point is never asks the leg to stretch more than it does
             far = (dist > reach) & (dist > np.linalg.norm(p_in - base, axis=1))
             if not far.any():
                 continue
-            bad = np.zeros(T + 1, np.int64)
-            bad[1:] = np.cumsum(np.isin(np.arange(T), c.frames[far]))
-            t = np.arange(T)
-            clear = (bad[np.minimum(t + B, T - 1) + 1] - bad[np.maximum(t - B, 0)]) == 0
-            first, last = _runs(clear[p.first:p.last + 1])
+            # frames t of the plant with no far goal within t - B .. t + B, counted over the
+            # contact's own frames (its ramps span at most B either side): O(K), not O(T)
+            lo, hi = max(p.first - B, 0), min(p.last + B, T - 1)
+            bad = np.zeros(hi - lo + 2, np.int64)
+            bad[c.frames[far] - lo + 1] = 1
+            np.cumsum(bad, out=bad)
+            t = np.arange(p.first, p.last + 1)
+            clear = (bad[np.minimum(t + B, T - 1) + 1 - lo] - bad[np.maximum(t - B, 0) - lo]) == 0
+            first, last = _runs(clear)
             if len(first) and np.max(last - first + 1) >= config.min_frames:
                 k = int(np.argmax(last - first + 1))
                 rows[i] = replace(p, first=p.first + int(first[k]), last=p.first + int(last[k]), contact=None)
@@ -577,7 +688,7 @@ def hold(sk, motion, plants: FootPlants, config: FeetConfig) -> FootPlants:
         if not changed:
             return held
         plants = replace(held, plants=tuple(rows), floor=())
-    return with_contacts(sk, motion, plants, B, config.floor)
+    return with_contacts(sk, motion, plants, B, config.floor, ends)
 
 
 def _ramps(rows: list, idx: list, B: int, T: int) -> list:
@@ -601,7 +712,7 @@ def _ramps(rows: list, idx: list, B: int, T: int) -> list:
     return out
 
 
-def with_contacts(sk, motion, plants: FootPlants, blend_frames: int, floor: bool = True) -> FootPlants:
+def with_contacts(sk, motion, plants: FootPlants, blend_frames: int, floor: bool = True, ends=None) -> FootPlants:
     """The plants with their contacts (the solver's goals for every foot point).
 
     Each pinned plant holds its pin on ``first..last`` and eases in and out over
@@ -622,13 +733,14 @@ def with_contacts(sk, motion, plants: FootPlants, blend_frames: int, floor: bool
         but its free position is below the ground get a weight-1 contact
         ``floor:<bone>#<n>`` on the lifted position (it starts and ends where the point
         crosses the ground, so the goal is continuous)
+    ends : (T, J, 3) [m] the bone ends of ``motion`` when the caller has them (no FK here)
     """
     B = blend_frames
     T = motion.n_frames
     up, ground = plants.up, plants.ground_m
     rows = list(plants.plants)
     bones = list(plants.point_bones)  # (foot, bone, start) of every foot point
-    P = _end_paths(sk, motion, [b for _, b, _ in bones]) if bones else np.zeros((T, 0, 3))
+    P = _end_paths(sk, motion, [b for _, b, _ in bones], ends) if bones else np.zeros((T, 0, 3))
 
     def lift(x):
         if floor:
@@ -733,10 +845,11 @@ def move_plants(plants: FootPlants, anchor_pins, rename, sk, motion, config: Fee
         from .kinematics import motion_fk
 
         end = motion_fk(sk, motion.take(refs)).end * sk.metres_per_unit
+        at = {t: i for i, t in enumerate(refs)}  # frame -> row of ``end``
     pins = {}
     for foot in dict.fromkeys(p.foot for p in pinned):
         def position(p, frames):
-            return end[[refs.index(int(t)) for t in frames], sk.bone(p.bone)]
+            return end[[at[int(t)] for t in frames], sk.bone(p.bone)]
 
         pins.update(_chained_pins([p for p in pinned if p.foot == foot], position, config.pin, plants.up,
                                   plants.ground_m, anchor_pins=anchors))
@@ -746,8 +859,10 @@ def move_plants(plants: FootPlants, anchor_pins, rename, sk, motion, config: Fee
 
 
 # ------------------------------------------------------------------------------ skate
-def skate(sk, motion, plants: FootPlants) -> list[dict]:
+def skate(sk, motion, plants: FootPlants, ends=None) -> list[dict]:
     """Horizontal travel and skate of every plant's point on ``motion``.
+
+    ends : (T, J, 3) [m] the bone ends of ``motion`` when the caller has them (no FK here)
 
     returns : per plant (``plants.plants`` order) {"travel_m": horizontal path length over
         frames first..last [m], "skate_mps": that over their duration (last - first) / fps,
@@ -758,7 +873,7 @@ def skate(sk, motion, plants: FootPlants) -> list[dict]:
         return []
     horiz = [a for a in range(3) if a != plants.up]
     bones = sorted({p.bone for p in rows})
-    P = _end_paths(sk, motion, bones)
+    P = _end_paths(sk, motion, bones, ends)
     out = []
     for p in rows:
         xy = P[p.first:p.last + 1, bones.index(p.bone)][:, horiz]
@@ -786,15 +901,17 @@ def clip_skate(sk, motion, plants: FootPlants) -> dict:
     return {"skate_mps": s, "travel_m": t}
 
 
-def summary(sk, before, after, plants: FootPlants) -> dict:
+def summary(sk, before, after, plants: FootPlants, ends_before=None, ends_after=None) -> dict:
     """The ``report.json`` ``summary.feet`` record: skate before (``before``, the input) and
     after (``after``, the written motion) per plant and per clip.
 
     Clip figures (``skate_*_mps``: total path length over total duration; ``travel_*_m``:
     summed; ``worst_travel_after_m``) cover the held plants (pinned or restored); a
     left-alone stretch has its own record but is not a plant the cleanup held.
+    ends_before, ends_after : (T, J, 3) [m] bone ends of ``before`` and ``after`` when the
+        caller has them (``ik.continuity.bone_ends_m``; no FK here)
     """
-    rb, ra = skate(sk, before, plants), skate(sk, after, plants)
+    rb, ra = skate(sk, before, plants, ends_before), skate(sk, after, plants, ends_after)
     sb, tb, _ = _clip_figures(plants, rb, before.fps)
     sa, ta, worst = _clip_figures(plants, ra, after.fps)
     return {
@@ -828,7 +945,8 @@ def restore_weights(first: int, last: int, blend: int, T: int) -> np.ndarray:
     return w
 
 
-def keep_no_worse(sk, original, written, plants: FootPlants, blend_frames: int, snap=None) -> tuple:
+def keep_no_worse(sk, original, written, plants: FootPlants, blend_frames: int, snap=None,
+                  ends_original=None, ends_written=None) -> tuple:
     """Restore every plant whose written skate exceeds the input's; returns (motion, plants).
 
     original : the solver's input; written : the checked motion about to be written
@@ -842,16 +960,20 @@ def keep_no_worse(sk, original, written, plants: FootPlants, blend_frames: int, 
     comparison is on the values that are written (e.g. AMC-exact angles). Restored
     plants get status "restored" and a one-line reason; a plant the input already held
     still (travel <= STILL_TRAVEL_M) is restored as "kept" (nothing to review).
+    ends_original, ends_written : (T, J, 3) [m] bone ends of ``original`` and ``written``
+        when the caller has them (``ik.continuity.bone_ends_m``): only a restored motion
+        gets an FK here
     """
     rows = list(plants.plants)
     if not rows:
         return written, plants
-    before = skate(sk, original, plants)
+    before = skate(sk, original, plants, ends_original)
     T = original.n_frames
-    current = written
+    current, ends = written, ends_written
     weight = {}
     while True:
-        after = skate(sk, current, replace(plants, plants=tuple(rows)))
+        after = skate(sk, current, replace(plants, plants=tuple(rows)), ends)
+        ends = None  # a restore below makes a new motion
         worse = [i for i, p in enumerate(rows)
                  if p.status == "pinned" and after[i]["travel_m"] > before[i]["travel_m"] + WORSE_TOLERANCE_M]
         if not worse:
@@ -867,8 +989,12 @@ def keep_no_worse(sk, original, written, plants: FootPlants, blend_frames: int, 
                     f"written skate {after[i]['skate_mps']:.3g} m/s > input {before[i]['skate_mps']:.3g} m/s "
                     f"(travel {after[i]['travel_m']:.3g} m > {before[i]['travel_m']:.3g} m); restored to the input"))
             key = (p.foot, p.start)
-            w = restore_weights(p.first, p.last, blend_frames, T)
-            weight[key] = np.maximum(weight.get(key, np.zeros(T)), w)
+            if key not in weight:
+                weight[key] = np.zeros(T)
+            # the restore's weights are 0 beyond its blends: raise only that window (O(K), not O(T))
+            lo, hi = max(0, p.first - blend_frames), min(T, p.last + 1 + blend_frames)
+            w = restore_weights(p.first - lo, p.last - lo, blend_frames, hi - lo)
+            np.maximum(weight[key][lo:hi], w, out=weight[key][lo:hi])
         angles = np.array(written.angles)
         for (foot, start), w in weight.items():
             chain = sk.chain(start, foot)

@@ -3,8 +3,9 @@
 Reads ``OUT/summary.json`` and every ``OUT/<clip>/report.json`` (design section 7),
 draws the per-clip plots that are missing or out of date (contact error and clearance
 over frames, each foot plant's travel before and after cleanup from ``summary.feet``;
-matplotlib Agg, written as ``OUT/<clip>/plots/*.png``; the batch runner
-draws each clip's as it finishes, :func:`clip_plots`) and writes a page with no network
+SVG drawn from the arrays by :mod:`retarget.svgplot`, written as
+``OUT/<clip>/plots/*.svg``; the batch runner draws each clip's as it finishes,
+:func:`clip_plots`) and writes a page with no network
 access: images and videos are referenced by relative paths, styles are inline, there
 is no script.
 Every piece of text from the JSON files is HTML-escaped.
@@ -13,23 +14,24 @@ Every piece of text from the JSON files is HTML-escaped.
 from __future__ import annotations
 
 import html
-import io
 import json
 import math
-import threading
+from itertools import repeat
 from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
 
-from .acclaim import atomic_write_bytes, atomic_write_text
-from .errors import ParseError
+from . import svgplot
+from .acclaim import atomic_write_text
+from .errors import ConfigError, ParseError
 
 INDEX_NAME = "index.html"
 PLOTS_DIR = "plots"
-ERROR_PLOT = "error.png"
-CLEARANCE_PLOT = "clearance.png"
-FEET_PLOT = "feet.png"
+ERROR_PLOT = "error.svg"
+CLEARANCE_PLOT = "clearance.svg"
+FEET_PLOT = "feet.svg"
+OLD_PLOTS = ("error.png", "clearance.png", "feet.png")  # drawn by earlier versions; removed on redraw
 SHEET = "preview/contact_sheet.png"
 VIDEO = "preview/preview.mp4"
 
@@ -99,63 +101,34 @@ def frame_series(report: dict) -> dict:
     null: no obstacles), rolled_back (F,) bool.
     """
     rows = report.get("frames") if isinstance(report, dict) else None
-    rows = [r for r in rows if isinstance(r, dict)] if isinstance(rows, list) else []
+    rows = rows if isinstance(rows, list) else []
+    if set(map(type, rows)) - {dict}:
+        rows = [r for r in rows if isinstance(r, dict)]
+
+    def values(key) -> list:
+        return list(map(dict.get, rows, repeat(key)))  # a loop in C: a 2,000-frame report costs ~1 ms
+
     def col(key):
-        return np.array([np.nan if _num(r.get(key)) is None else _num(r.get(key)) for r in rows], float)
-    frame = np.array([int(r["frame"]) if isinstance(r.get("frame"), int) else i for i, r in enumerate(rows)], int)
-    return {"frame": frame, "error_m": col("error_m"), "min_clearance_m": col("min_clearance_m"),
-            "rolled_back": np.array([r.get("status") == "rolled_back" for r in rows], bool)}
+        # JSON numbers and nulls (nan) go to numpy at once; anything else is read by _num
+        vals = values(key)
+        if set(map(type, vals)) - {float, int, type(None)}:
+            vals = [_num(v) for v in vals]
+        a = np.array(vals, float)
+        a[~np.isfinite(a)] = np.nan
+        return a
+
+    frame = values("frame")
+    if set(map(type, frame)) - {int}:
+        frame = [int(v) if isinstance(v, int) else i for i, v in enumerate(frame)]
+    return {"frame": np.array(frame, int), "error_m": col("error_m"), "min_clearance_m": col("min_clearance_m"),
+            "rolled_back": np.array(values("status")) == "rolled_back" if rows else np.zeros(0, bool)}
 
 
-_figures: dict = {}  # (ylabel, title) -> (figure, axes, line), reused plot after plot
-_figures_lock = threading.Lock()
-
-
-def _figure(ylabel: str, title: str):
-    """The figure for one kind of plot, made on first use. A new figure would lay out
-    its ticks and labels again (about 40% of a plot's time); a kept one changes only its
-    data, limits, rolled-back bands and zero line."""
-    key = (ylabel, title)
-    if key not in _figures:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(6.0, 2.4), dpi=100)
-        # Fixed margins that fit the labels of these plots (tight_layout would measure
-        # the text by drawing the figure once more: a third of the plot's time).
-        fig.subplots_adjust(left=0.16, right=0.98, bottom=0.19, top=0.89)
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot(1, 1, 1)
-        (line,) = ax.plot([], [], color="#2b6cb0", linewidth=1.0)
-        ax.set_xlabel("frame")
-        ax.set_ylabel(ylabel)
-        ax.set_title(title, fontsize=9)
-        ax.grid(alpha=0.3)
-        _figures[key] = (fig, ax, line)
-    return _figures[key]
-
-
-def _plot_png(frame, values, rolled, ylabel: str, title: str, zero_line: bool) -> bytes:
-    with _figures_lock:
-        fig, ax, line = _figure(ylabel, title)
-        for artist in list(ax.collections) + ax.lines[1:]:  # the last plot's bands and zero line
-            artist.remove()
-        if ax.get_legend() is not None:
-            ax.get_legend().remove()
-        line.set_data(frame, values)
-        ax.relim()
-        ax.autoscale_view()
-        if rolled.any():
-            top = np.nanmax(values) if np.isfinite(values).any() else 1.0
-            bottom = min(0.0, np.nanmin(values)) if np.isfinite(values).any() else 0.0
-            ax.fill_between(frame, bottom, top, where=rolled, color="#e53e3e", alpha=0.25, step="mid",
-                            label="rolled back", linewidth=0)
-            ax.legend(loc="upper right", fontsize=7)
-        if zero_line:
-            ax.axhline(0.0, color="#c62828", linewidth=0.8, linestyle="--")
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png")
-        return buf.getvalue()
+def _plot_svg(frame, values, rolled, ylabel: str, title: str, zero_line: bool) -> str:
+    """One per-frame plot: ``values`` (F,) over ``frame`` (F,), rolled-back frames
+    (``rolled`` (F,) bool) shaded red, a dashed zero line for clearance."""
+    return svgplot.line_chart(frame, values, ylabel, title, shaded=rolled, shaded_label="rolled back",
+                              zero_line=zero_line)
 
 
 def foot_plants(report: dict) -> tuple[dict, list]:
@@ -180,72 +153,59 @@ _STATUS_MARK = {"restored": ("restored", "#dd6b00"), "left_alone": ("left alone"
 FLOOR_MM = 0.1  # the skate plot's log axis starts here: an exact pin (0 mm) is drawn at it
 
 
-def _feet_png(feet: dict, plants: list) -> bytes:
+def _feet_svg(feet: dict, plants: list) -> str:
     """Grouped bars, one pair per plant: the foot point's horizontal travel over the plant
     in the input and in the written motion [mm, log axis]; restored and left-alone
-    plants marked (bar colour and a fourth line under the plant)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Patch
-    from matplotlib.ticker import FuncFormatter, NullLocator
-
+    plants marked (bar colour and a fourth line under the plant). Each bar's tooltip
+    gives the plant and both travels."""
     n = len(plants)
     before = np.array([_num(p["travel_before_m"]) for p in plants]) * 1000.0
     after = np.array([_num(p["travel_after_m"]) for p in plants]) * 1000.0
     status = [str(p.get("status", "pinned")) for p in plants]
-    with _figures_lock:
-        fig = Figure(figsize=(max(6.0, 1.4 + 0.5 * n), 3.0), dpi=100)
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot(1, 1, 1)
-        x = np.arange(n)
-        written = "#2b6cb0"
-        ax.bar(x - 0.2, np.maximum(before, FLOOR_MM), 0.4, color="#a0a7b4", bottom=0)
-        ax.bar(x + 0.2, np.maximum(after, FLOOR_MM), 0.4, color=[_STATUS_MARK.get(s, ("", written))[1] for s in status])
-        ax.set_yscale("log")
-        for off, vals in ((-0.2, before), (0.2, after)):  # a bar at the floor would read as missing
-            for i in np.flatnonzero(vals < FLOOR_MM):
-                ax.text(x[i] + off, FLOOR_MM * 1.15, f"<{FLOOR_MM:g}", ha="center", va="bottom", fontsize=6)
-        # decades in plain numbers: minor ticks and mathtext labels (10^n) cost over half the time
-        ax.yaxis.set_minor_locator(NullLocator())
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        top = float(max(before.max(initial=0.0), after.max(initial=0.0), 1.0))
-        ax.set_ylim(FLOOR_MM, top * 6.0)  # room for the legend
-        ax.set_xticks(x, [_plant_label(p) + (f"\n{_STATUS_MARK[s][0]}" if s in _STATUS_MARK else "")
-                          for p, s in zip(plants, status)], fontsize=7)
-        for label, s in zip(ax.get_xticklabels(), status):
-            if s in _STATUS_MARK:
-                label.set_color(_STATUS_MARK[s][1])
-        ax.set_xlim(-0.6, n - 0.4)
-        ax.set_ylabel("travel [mm]")
-        parts = []
-        tb, ta = _num(feet.get("travel_before_m")), _num(feet.get("travel_after_m"))
-        if tb is not None and ta is not None:
-            parts.append(f"all plants {tb * 1000:.0f} -> {ta * 1000:.1f} mm")
-        sb, sa = _num(feet.get("skate_before_mps")), _num(feet.get("skate_after_mps"))
-        if sb is not None and sa is not None:
-            parts.append(f"skate {sb * 1000:.1f} -> {sa * 1000:.2f} mm/s")
-        # as figure text: an axes title is placed by measuring every tick label (half the plot's time)
-        fig.text(0.5, 0.97, "foot-point travel over each plant" + (f": {'; '.join(parts)}" if parts else ""),
-                 ha="center", va="top", fontsize=9)
-        ax.grid(axis="y", alpha=0.3, which="major")
-        handles = [Patch(color="#a0a7b4"), Patch(color=written)]
-        labels = ["input", "written"]
-        for s in ("restored", "kept", "left_alone"):
-            if s in status:
-                handles.append(Patch(color=_STATUS_MARK[s][1]))
-                labels.append(f"written, {_STATUS_MARK[s][0]}")
-        ax.legend(handles, labels, loc="upper right", fontsize=7, ncol=len(labels), frameon=False)
-        width = fig.get_figwidth()
-        fig.subplots_adjust(left=0.75 / width, right=1.0 - 0.15 / width, bottom=0.30, top=0.91)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png")
-        return buf.getvalue()
+    written, grey = "#2b6cb0", "#a0a7b4"
+    width, height = max(600, 140 + 50 * n), 300
+    top_mm = float(max(before.max(initial=0.0), after.max(initial=0.0), 1.0)) * 6.0  # room for the legend
+    ax = svgplot.Axes(75, 27, width - 75 - 15, height - 27 - 90, (-0.6, n - 0.4), (FLOOR_MM, top_mm), log_y=True)
+    parts = []
+    tb, ta = _num(feet.get("travel_before_m")), _num(feet.get("travel_after_m"))
+    if tb is not None and ta is not None:
+        parts.append(f"all plants {tb * 1000:.0f} -> {ta * 1000:.1f} mm")
+    sb, sa = _num(feet.get("skate_before_mps")), _num(feet.get("skate_after_mps"))
+    if sb is not None and sa is not None:
+        parts.append(f"skate {sb * 1000:.1f} -> {sa * 1000:.2f} mm/s")
+    title = "foot-point travel over each plant" + (f": {'; '.join(parts)}" if parts else "")
+    body = [svgplot.text(width / 2, 16, title, size=12)]
+    decades = 10.0 ** np.arange(round(np.log10(FLOOR_MM)), np.floor(np.log10(top_mm)) + 1)
+    body += svgplot.y_axis(ax, decades, [f"{v:g}" for v in decades], "travel [mm]")
+    bar_w = 0.4 * ax.width / (n + 0.2)
+    floor_y = ax.bottom
+    for i, p in enumerate(plants):
+        label = _plant_label(p).split("\n") + ([_STATUS_MARK[status[i]][0]] if status[i] in _STATUS_MARK else [])
+        colour = _STATUS_MARK.get(status[i], ("", written))[1]
+        tip = svgplot.esc(f"{' '.join(label)}: input {before[i]:.1f} mm, written {after[i]:.1f} mm")
+        for off, v, fill in ((-0.2, before[i], grey), (0.2, after[i], colour)):
+            x, y = float(ax.px(i + off)) - bar_w / 2, float(ax.py(max(v, FLOOR_MM)))
+            body.append(f'<rect x="{svgplot.num(x)}" y="{svgplot.num(y)}" width="{svgplot.num(bar_w)}" '
+                        f'height="{svgplot.num(max(floor_y - y, 0.0))}" fill="{fill}"><title>{tip}</title></rect>')
+            if v < FLOOR_MM:  # a bar at the floor would read as missing
+                body.append(svgplot.text(x + bar_w / 2, float(ax.py(FLOOR_MM * 1.15)) - 1, f"<{FLOOR_MM:g}", size=8))
+        cx = float(ax.px(i))
+        body.append(f'<line x1="{svgplot.num(cx)}" y1="{svgplot.num(ax.bottom)}" x2="{svgplot.num(cx)}" '
+                    f'y2="{svgplot.num(ax.bottom + 4)}" stroke="{svgplot.FRAME}"/>')
+        ink = _STATUS_MARK[status[i]][1] if status[i] in _STATUS_MARK else svgplot.INK
+        body += [svgplot.text(cx, ax.bottom + 15 + 11 * k, line, size=9, colour=ink) for k, line in enumerate(label)]
+    body.append(svgplot.frame_box(ax))
+    items = [(grey, 1, "input"), (written, 1, "written")]
+    items += [(_STATUS_MARK[s][1], 1, f"written, {_STATUS_MARK[s][0]}")
+              for s in ("restored", "kept", "left_alone") if s in status]
+    body += svgplot.legend(ax.right - 6, ax.top + 6, items)
+    return svgplot.document(width, height, title, body)
 
 
-def _plot_names(report: dict) -> list[str]:
+def _plot_names(report: dict, s: dict | None = None) -> list[str]:
     """The plots a report has data for: contact error (any frames), clearance (obstacles),
-    foot skate (plant records in ``summary.feet``)."""
-    s = frame_series(report)
+    foot skate (plant records in ``summary.feet``); ``s``: its :func:`frame_series`."""
+    s = frame_series(report) if s is None else s
     names = [ERROR_PLOT] if len(s["frame"]) else []
     if np.isfinite(s["min_clearance_m"]).any():
         names.append(CLEARANCE_PLOT)
@@ -254,29 +214,43 @@ def _plot_names(report: dict) -> list[str]:
     return names
 
 
-def write_plots(clip_dir: Path, report: dict) -> list[Path]:
+def write_plots(clip_dir: Path, report: dict, series: dict | None = None) -> list[Path]:
     """Contact-error, clearance and foot-skate plots of one clip into ``clip_dir/plots``;
-    returns the files."""
-    s = frame_series(report)
-    names = _plot_names(report)
+    returns the files. ConfigError when ``plots`` is a symlink that leads out of the
+    folder holding ``clip_dir`` (OUT): plots are never written through it."""
+    s = frame_series(report) if series is None else series  # series: the report's frame_series
+    names = _plot_names(report, s)
     written = []
     plots = Path(clip_dir) / PLOTS_DIR
+    _refuse_link_out(Path(clip_dir).parent, plots)
     if ERROR_PLOT in names:
         err = s["error_m"] * 1000.0
         path = plots / ERROR_PLOT
-        atomic_write_bytes(path, _plot_png(s["frame"], err, s["rolled_back"], "contact error [mm]",
-                                           "max contact error per frame (0 where no contact is active)", False))
+        atomic_write_text(path, _plot_svg(s["frame"], err, s["rolled_back"], "contact error [mm]",
+                                          "max contact error per frame (0 where no contact is active)", False),
+                          durable=False)  # redrawn when found cut short (_whole)
         written.append(path)
     if CLEARANCE_PLOT in names:
         path = plots / CLEARANCE_PLOT
-        atomic_write_bytes(path, _plot_png(s["frame"], s["min_clearance_m"], s["rolled_back"], "clearance [m]",
-                                           "min bone clearance to obstacles (< 0: penetration)", True))
+        atomic_write_text(path, _plot_svg(s["frame"], s["min_clearance_m"], s["rolled_back"], "clearance [m]",
+                                          "min bone clearance to obstacles (< 0: penetration)", True),
+                          durable=False)
         written.append(path)
     if FEET_PLOT in names:
         path = plots / FEET_PLOT
-        atomic_write_bytes(path, _feet_png(*foot_plants(report)))
+        atomic_write_text(path, _feet_svg(*foot_plants(report)), durable=False)
         written.append(path)
+    for old in OLD_PLOTS:  # the PNG plots of an earlier version would sit beside these, unused
+        if (plots / old).is_file() and not (plots / old).is_symlink():
+            (plots / old).unlink()
     return written
+
+
+def _refuse_link_out(root: Path, folder: Path) -> None:
+    root, where = root.resolve(), folder.resolve()
+    if where != root and root not in where.parents:
+        raise ConfigError("--out", f"refusing to write plots into {folder}: it leads to {where}, outside the "
+                                   f"output folder {root}; remove the link or point it inside")
 
 
 def clip_plots(clip_dir: Path) -> list[Path]:
@@ -287,14 +261,30 @@ def clip_plots(clip_dir: Path) -> list[Path]:
 
 def _current_plots(clip_dir: Path, report: dict) -> list[Path]:
     """The clip's plots: the ones already drawn when every plot its report has data for
-    is there and newer than its report.json (the batch runner draws them as each clip
-    finishes), else drawn now."""
+    is there, whole and newer than its report.json (the batch runner draws them as each
+    clip finishes), else drawn now."""
     plots = Path(clip_dir) / PLOTS_DIR
-    want = [plots / name for name in _plot_names(report)]
+    series = frame_series(report)
+    want = [plots / name for name in _plot_names(report, series)]
     report_time = (Path(clip_dir) / "report.json").stat().st_mtime
-    if want and all(p.is_file() and p.stat().st_mtime >= report_time for p in want):
+    if want and all(p.is_file() and p.stat().st_mtime >= report_time and _whole(p) for p in want):
         return want
-    return write_plots(clip_dir, report)
+    return write_plots(clip_dir, report, series)
+
+
+_SVG_END = b"</svg>\n"
+
+
+def _whole(path: Path) -> bool:
+    """Whether a plot file ends as :func:`svgplot.document` ends one. Plots are written
+    without an fsync (they can always be drawn again), so after a crash one may be
+    empty or cut short; it is then redrawn."""
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        if f.tell() < len(_SVG_END):
+            return False
+        f.seek(-len(_SVG_END), 2)
+        return f.read() == _SVG_END
 
 
 def _href(*parts: str) -> str:
@@ -325,7 +315,10 @@ def write_index(out_dir: Path) -> Path:
             report = read_json(clip_dir / "report.json")
             if not isinstance(report, dict):
                 raise ParseError(clip_dir / "report.json", None, "expected a JSON object")
-        plots = _current_plots(clip_dir, report) if report is not None else []
+        try:
+            plots = _current_plots(clip_dir, report) if report is not None else []
+        except OSError:  # a full disk: the page is still written, this clip without its plots
+            plots = []
         entries.append((entry, str(name), clip_dir, report, plots))
     page = _page(summary, entries, out_dir)
     path = out_dir / INDEX_NAME
@@ -375,6 +368,9 @@ def _page(summary: dict, entries, out_dir: Path) -> str:
     for entry, name, clip_dir, report, plots in entries:
         parts = [f'<section class="clip" id="clip-{html.escape(quote(name), quote=True)}">',
                  f"<h2>{html.escape(name)}</h2>"]
+        source = entry.get("amc")
+        if isinstance(source, str) and Path(source).stem != name:  # the folder name was made file-safe
+            parts.append(f'<p class="note">input file: {html.escape(Path(source).name)}</p>')
         if _status(entry) != "ok":
             parts.append(f'<p class="status-{_status(entry)}">{_status(entry)}: '
                          f'{html.escape(str(entry.get("reason", "")))}</p>')

@@ -20,6 +20,11 @@ INCHES_TO_METRES = 0.0254
 
 
 def _frozen(a, dtype=np.float64) -> np.ndarray:
+    """A read-only array of ``a``: ``a`` itself when it is one already (it owns its data,
+    so nothing else can write it), else a copy. Records made with ``with_changes`` then
+    share the arrays they do not change instead of copying the whole clip."""
+    if isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.owndata and not a.flags.writeable:
+        return a
     a = np.array(a, dtype=dtype)
     a.flags.writeable = False
     return a

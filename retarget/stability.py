@@ -56,6 +56,8 @@ class Checked:
     fallback : (T,) bool, rolled-back frames that got the continuous fallback pose
     max_added_step_m : [m] largest step of the final motion beyond what its goals ask
         (:func:`retarget.ik.continuity.max_added_step`)
+    contact_errors_m : [(K_c,) [m] per contact] the final motion's error on each of the
+        contact's frames (``ik.per_contact_errors``, measured with ``error_m``), or None
     """
 
     motion: Motion
@@ -67,6 +69,7 @@ class Checked:
     limit_violations: int
     fallback: np.ndarray | None = None
     max_added_step_m: float = 0.0
+    contact_errors_m: list | None = None
 
 
 def _fmt(x: float) -> str:
@@ -85,16 +88,16 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
     active contact are the input (status "free").
     """
     from .ik.limits import allowed_range, column_limits, violations
-    from .ik.solve import activity, active_clearance, contact_errors
+    from .ik.solve import activity, active_clearance, contact_error_parts
 
     contacts, obstacles = list(contacts), list(obstacles)
     T = original.n_frames
-    act, _ = activity(contacts, T)
-    active = act.any(axis=1)
-    solved = np.array(solution.motion.angles)
+    act = activity(contacts, T)  # sparse: one pair per active (frame, contact)
+    active = act.active
+    solved = solution.motion.angles  # read-only: shared, not copied (a long clip's angles are large)
     finite = np.isfinite(solved).all(axis=(1, 2)) & np.isfinite(solution.motion.root).all(axis=1)
-    safe = np.where(finite[:, None, None], solved, original.angles)
-    cand = solution.motion.with_changes(angles=safe)
+    safe = solved if finite.all() else np.where(finite[:, None, None], solved, original.angles)
+    cand = solution.motion if finite.all() else solution.motion.with_changes(angles=safe)
     reasons = [[] for _ in range(T)]
 
     def flag(mask, text):
@@ -102,7 +105,7 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
             reasons[t].append(text(t))
 
     flag(~finite, lambda t: "non-finite values")
-    err = contact_errors(sk, original, cand, contacts)
+    err, per_contact = contact_error_parts(sk, original, cand, contacts)
     err_bad = ~(err <= solver.epsilon)
     flag(err_bad, lambda t: f"error {_fmt(err[t])} m > epsilon {_fmt(solver.epsilon)} m")
     # Limits: the chain dofs of the contacts active on each frame.
@@ -110,8 +113,9 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
     var = np.array([(b, a) for b in bones for a in range(3) if sk.dof_mask[b, a]], dtype=np.int64).reshape(-1, 2)
     lim_bad = np.zeros((T, len(var)), bool)
     if len(var):
-        member = np.array([[vb in set(sk.chain(c.start, c.effector)) for vb in var[:, 0]] for c in contacts])
-        use = (act.astype(np.int64) @ member.astype(np.int64)) > 0  # (T, n)
+        chains = [set(sk.chain(c.start, c.effector)) for c in contacts]
+        member = np.array([[vb in ch for vb in var[:, 0].tolist()] for ch in chains], bool)
+        use = act.member_any(member)  # (T, n)
         q_in = original.angles[:, var[:, 0], var[:, 1]]
         lo, hi = allowed_range(column_limits(sk, var)[None], q_in, solver.joint_limits)
 
@@ -137,24 +141,40 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
         if obstacles and contacts:
             def clear_at(angles, frames):
                 return active_clearance(sk, original.with_changes(angles=angles).take(frames), contacts,
-                                        obstacles, act[frames])
-        out, ok = _continuous(sk, original, safe, static_ok, active, contacts, (vb, va), moved, max_jump,
-                              bounds, reasons, stability.max_jump_deg, clear_at)
+                                        obstacles, act.take(frames))
+        steps = solution.steps if finite.all() else None
+        if steps is None or steps.original is not original:
+            steps = continuity.Steps(sk, original, contacts, safe)
+        out, ok, added = _continuous(steps, safe, static_ok, active, (vb, va), moved, max_jump,
+                                     bounds, reasons, stability.max_jump_deg, clear_at)
     else:
         out, ok = _snap(original, safe, static_ok, active, (vb, va), moved, max_jump, reasons, stability)
+        added = continuity.max_added_step(sk, original, original.with_changes(angles=out), contacts)
+    if out.flags.writeable and out.flags.owndata:
+        out.flags.writeable = False  # the final motion takes it as it is (no copy)
     final = original.with_changes(angles=out)
     status = np.where(~active, "free", np.where(ok, "ok", "rolled_back")).astype(object)
     reason = np.array(["; ".join(r) if not k and a else "" for r, k, a in zip(reasons, ok, active)], dtype=object)
-    err_final = contact_errors(sk, original, final, contacts)
-    clr_final = active_clearance(sk, final, contacts, obstacles, act) if obstacles and contacts else np.full(T, np.inf)
+    if _same_pose(final, cand):  # nothing rolled back: the candidate's figures are the final motion's
+        err_final, clr_final = err, clr
+    else:
+        err_final, per_contact = contact_error_parts(sk, original, final, contacts)
+        clr_final = active_clearance(sk, final, contacts, obstacles, act) if obstacles and contacts else np.full(T, np.inf)
     n_viol = int(limit_mask(out).sum()) if len(var) else 0
     iterations = np.asarray(solution.iterations).copy()
     fallback = active & ~ok if stability.rollback == "continuous" else np.zeros(T, dtype=bool)
     return Checked(
         motion=final, status=status.astype(str), reason=reason.astype(str), error_m=err_final,
         iterations=iterations, min_clearance_m=clr_final, limit_violations=n_viol, fallback=fallback,
-        max_added_step_m=continuity.max_added_step(sk, original, final, contacts),
+        max_added_step_m=added, contact_errors_m=per_contact,
     )
+
+
+def _same_pose(a: Motion, b: Motion) -> bool:
+    """Whether two motions pose every frame alike (same dofs, bit for bit)."""
+    def same(x, y):
+        return (x is None and y is None) or (x is not None and y is not None and np.array_equal(x, y))
+    return all(same(getattr(a, k), getattr(b, k)) for k in ("angles", "root", "translation", "stretch"))
 
 
 def _snap(original, safe, static_ok, active, dofs, moved, max_jump, reasons, stability):
@@ -206,14 +226,14 @@ def fill_offsets(solved: np.ndarray, original: np.ndarray, keep: np.ndarray) -> 
     idx = np.arange(T)
     left = np.maximum.accumulate(np.where(keep, idx, -1))
     right = np.minimum.accumulate(np.where(keep, idx, T)[::-1])[::-1]
-    off = solved - original
     gap = np.flatnonzero(~keep)
     L, R = left[gap], right[gap]
     L_ok, R_ok = L >= 0, R < T
     Lc, Rc = np.where(L_ok, L, R), np.where(R_ok, R, L)
     t = np.where(L_ok & R_ok, (gap - Lc) / np.maximum(Rc - Lc, 1), 0.0)
     out = np.array(solved)
-    out[gap] = original[gap] + (1.0 - t)[:, None, None] * off[Lc] + t[:, None, None] * off[Rc]
+    out[gap] = (original[gap] + (1.0 - t)[:, None, None] * (solved[Lc] - original[Lc])
+                + t[:, None, None] * (solved[Rc] - original[Rc]))
     return out
 
 
@@ -223,8 +243,8 @@ def _run_sizes(ok: np.ndarray, linked: np.ndarray) -> np.ndarray:
     return np.bincount(label)[label]
 
 
-def _continuous(sk, original, safe, static_ok, active, contacts, dofs, moved, max_jump, bounds, reasons,
-                max_jump_deg, clear_at=None):
+def _continuous(steps, safe, static_ok, active, dofs, moved, max_jump, bounds, reasons, max_jump_deg,
+                clear_at=None):
     """The continuous fallback (design section 4): unstable frames get :func:`fill_offsets`
     from their stable neighbours (clipped into the limits policy's range), and frames whose
     kept solution or fallback still steps too far are added to the fallback, round after round.
@@ -239,18 +259,21 @@ def _continuous(sk, original, safe, static_ok, active, contacts, dofs, moved, ma
     next to a fallback frame the kept one goes (the fallback then spans more frames);
     between two fallback frames, the kept frames bounding that fallback stretch go.
 
+    steps : continuity.Steps of the motion posed with ``safe`` (the solution, finite)
     clear_at : (angles (T, J, 3), frames (K,)) -> (K,) clearance [m] of those frames, or
         None without obstacles: a stable frame is not dropped for the continuity rule
         where its fallback would penetrate
-    returns : angles (T, J, 3) [rad], ok (T,) bool (False: rolled back to the fallback)
+    returns : angles (T, J, 3) [rad], ok (T,) bool (False: rolled back to the fallback),
+        the largest step of the returned motion beyond its goals [m]
     """
     vb, va = dofs
     T = len(safe)
+    original = steps.original
     ok = static_ok.copy()
-    p_in = continuity.bone_ends_m(sk, original)
-    raw = continuity.excess_steps(sk, original, original.with_changes(angles=safe), contacts, p_in)
+    raw = steps.excess
     idx = np.arange(T)
-    for _ in range(FALLBACK_ROUNDS):
+    excess = np.zeros(0)
+    for rnd in range(FALLBACK_ROUNDS + 1):
         out = fill_offsets(safe, original.angles, ok | ~active)
         fb = np.flatnonzero(active & ~ok)
         if bounds is not None and len(fb):
@@ -261,12 +284,12 @@ def _continuous(sk, original, safe, static_ok, active, contacts, dofs, moved, ma
         jump = np.zeros(T - 1)
         if len(vb):
             jump = (np.abs(np.diff(out[:, vb, va], axis=0)) - moved[1:]).max(axis=1)
-        excess = continuity.excess_steps(sk, original, original.with_changes(angles=out), contacts, p_in)
+        excess = steps.excess_with(fb, steps.ends(out, fb))
         near_fallback = (active & ~ok)[:-1] | (active & ~ok)[1:]
         steps_more = (excess > continuity.TOLERANCE_M) & (excess > raw + RAW_SLACK_M)
         bad = (jump > max_jump) & (active[:-1] | active[1:]) | steps_more & near_fallback
-        if not bad.any():
-            break
+        if not bad.any() or rnd == FALLBACK_ROUNDS:
+            break  # (the last round only measures the motion the drops before it made)
         size = _run_sizes(ok, ~bad)
         left = np.maximum.accumulate(np.where(ok | ~active, idx, -1))
         right = np.minimum.accumulate(np.where(ok | ~active, idx, T)[::-1])[::-1]
@@ -302,7 +325,51 @@ def _continuous(sk, original, safe, static_ok, active, contacts, dofs, moved, ma
                 reasons[g].append(f"steps {excess[k]:.3g} m beyond its goals next to frame "
                                   f"{k + 1 if k == g else k} (continuity)")
             ok[g] = False
-    return out, ok
+    if clear_at is not None:
+        fb = np.flatnonzero(active & ~ok)
+        out, shares = _clear_fallback(out, original.angles, fb, clear_at)
+        for f, share in zip(fb.tolist(), shares.tolist()):
+            if share < 1.0:
+                reasons[f].append(f"fallback keeps {share:.0%} of its offset to stay clear of an obstacle")
+        if len(fb) and T > 1 and (shares < 1.0).any():
+            excess = steps.excess_with(fb, steps.ends(out, fb))
+    return out, ok, float(max(excess.max(), 0.0)) if len(excess) else 0.0
+
+
+#: bisection steps for the share of a fallback's offset that keeps a frame clear
+CLEAR_STEPS = 8
+
+
+def _clear_fallback(out, original, fb, clear_at):
+    """Fallback frames that penetrate an obstacle where their input pose is clear keep
+    the largest share of their offset (``out - original``) that is clear, found by
+    bisection (CLEAR_STEPS): a rolled-back frame never puts a bone into an obstacle the
+    input kept clear of (clear beats smooth), yet it moves toward its neighbours as far
+    as it can instead of snapping to the input pose.
+
+    out, original : (T, J, 3) [rad]; fb : (K,) the fallback frames
+    returns : angles (T, J, 3), share (K,) in [0, 1] of each fallback frame's offset kept
+    """
+    share = np.ones(len(fb))
+    if not len(fb):
+        return out, share
+    pen = np.flatnonzero(clear_at(out, fb) < 0)
+    if len(pen):
+        pen = pen[clear_at(original, fb[pen]) >= 0]
+    if not len(pen):
+        return out, share
+    frames = fb[pen]
+    off = out[frames] - original[frames]
+    lo, hi = np.zeros(len(frames)), np.ones(len(frames))
+    trial = np.array(out)
+    for _ in range(CLEAR_STEPS):
+        mid = 0.5 * (lo + hi)
+        trial[frames] = original[frames] + mid[:, None, None] * off
+        clear = clear_at(trial, frames) >= 0
+        lo, hi = np.where(clear, mid, lo), np.where(clear, hi, mid)
+    trial[frames] = original[frames] + lo[:, None, None] * off
+    share[pen] = lo
+    return trial, share
 
 
 def _bad_step(g: int, bad: np.ndarray) -> int | None:

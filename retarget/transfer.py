@@ -8,6 +8,10 @@ The math (docs/retarget.md has the derivation):
   decomposition with all three dofs; the least-squares rotation over the available dofs
   otherwise). A target bone whose source skips bones gets the product of their ``L``.
 - The root keeps its world rotation: ``M_t = C_t,root^T C_s,root M_s``.
+- Skeletons in different rest poses (a T-pose rig against CMU's splayed legs) are
+  aligned by world bone direction instead (``rest_pose``, :func:`rest_alignment`):
+  ``W_t = W_s Q_t`` with ``Q_t`` the smallest rotation taking the target bone's rest
+  direction to the source's.
 - The root position is scaled about the world origin on the floor by ``scale``, by
   default the ratio of standing leg lengths (rest-pose root height above the feet, in
   metres), so root height and stride follow the target's legs.
@@ -25,10 +29,17 @@ from typing import Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .errors import ConfigError, choices_text
+from .ranges import METRES_PER_UNIT_RANGE
 from .rotations import OTHER_AXES, axis_rotation, euler_matrix
 from .skeleton import ROTATION_DOFS, Motion, Skeleton
 
-RETARGET_KEYS = ("skeleton", "map", "scale")
+RETARGET_KEYS = ("skeleton", "map", "scale", "rest_pose", "metres_per_unit")
+#: ``[retarget] rest_pose``: align rest poses by world bone direction, keep local rotations, or decide.
+REST_POSES = ("auto", "align", "keep")
+#: The limb bones (CMU ASF names) whose rest directions decide ``rest_pose = "auto"``.
+REST_LIMBS = ("lfemur", "rfemur", "ltibia", "rtibia", "lhumerus", "rhumerus", "lradius", "rradius")
+#: [deg] "auto" aligns when a limb's rest directions differ by more than this (CMU subjects: <= 0.07).
+REST_AUTO_DEG = 1.0
 #: The leg end bones: a leg is the chain from the root down to one of them.
 FEET = ("ltoes", "rtoes")
 #: Limbs reported in the length-ratio table (bones summed per limb, source names).
@@ -48,22 +59,28 @@ _CYCLIC = {(0, 1), (1, 2), (2, 0)}
 class RetargetConfig:
     """The ``[retarget]`` table: which skeleton to move onto and how names and sizes map.
 
-    skeleton : path of the target ASF
+    skeleton : path of the target skeleton (``.asf`` or ``.bvh``)
     map : source bone name -> target bone name, for bones named differently; bones not
         in the map pair by equal names
     scale : root-position scale (root height and stride); None derives it from the
         standing leg lengths (:func:`leg_length_m`: target over source, in metres)
+    rest_pose : "auto" | "align" | "keep": how rotations carry over between rest poses
+        (:func:`transfer`; "auto" aligns when the limbs' rest directions differ)
+    metres_per_unit : [m per target file unit] overrides the target ASF's ``:units
+        length`` or the target BVH's unit guess; None keeps them
     """
 
     skeleton: Path
     map: Mapping[str, str] = field(default_factory=dict)
     scale: float | None = None
+    rest_pose: str = "auto"
+    metres_per_unit: float | None = None
 
     def __post_init__(self):
         if isinstance(self.skeleton, (str, Path)) and str(self.skeleton).strip():
             object.__setattr__(self, "skeleton", Path(self.skeleton))
         else:
-            raise ConfigError("retarget.skeleton", f"must be a path to an ASF file, got {self.skeleton!r}",
+            raise ConfigError("retarget.skeleton", f"must be a path to an ASF or BVH file, got {self.skeleton!r}",
                               value=self.skeleton)
         if not isinstance(self.map, Mapping):
             raise ConfigError("retarget.map", f"must be a table of source_bone = \"target_bone\", got {self.map!r}",
@@ -84,6 +101,18 @@ class RetargetConfig:
             if isinstance(s, bool) or not isinstance(s, (int, float)) or not np.isfinite(s) or s <= 0:
                 raise ConfigError("retarget.scale", f"must be a positive number, got {s!r}", value=s)
             object.__setattr__(self, "scale", float(s))
+        if not isinstance(self.rest_pose, str) or self.rest_pose not in REST_POSES:
+            raise ConfigError("retarget.rest_pose", f"must be one of {', '.join(REST_POSES)}, got {self.rest_pose!r}",
+                              value=self.rest_pose, choices=REST_POSES)
+        m = self.metres_per_unit
+        if m is not None:
+            if isinstance(m, bool) or not isinstance(m, (int, float)) or not np.isfinite(m) or m <= 0:
+                raise ConfigError("retarget.metres_per_unit", f"must be a number > 0, got {m!r}", value=m)
+            lo, hi = METRES_PER_UNIT_RANGE
+            if not lo <= m <= hi:  # outside it, FK in metres could overflow
+                raise ConfigError("retarget.metres_per_unit", f"must be {lo:g} to {hi:g} [m per file unit], "
+                                  f"got {m!r}", value=m)
+            object.__setattr__(self, "metres_per_unit", float(m))
 
     @classmethod
     def from_table(cls, table: Mapping, base_dir: Path | str = ".") -> "RetargetConfig":
@@ -98,20 +127,25 @@ class RetargetConfig:
                 raise ConfigError(f"retarget.{k}", f"unknown key; keys: {', '.join(RETARGET_KEYS)}",
                                   value=k, choices=RETARGET_KEYS)
         if "skeleton" not in table:
-            raise ConfigError("retarget.skeleton", "missing: the target ASF to retarget onto")
-        cfg = cls(table["skeleton"], table.get("map", {}), table.get("scale"))
+            raise ConfigError("retarget.skeleton", "missing: the target skeleton (.asf or .bvh) to retarget onto")
+        cfg = cls(table["skeleton"], table.get("map", {}), table.get("scale"), table.get("rest_pose", "auto"),
+                  table.get("metres_per_unit"))
         path = cfg.skeleton if cfg.skeleton.is_absolute() else Path(base_dir) / cfg.skeleton
         if not path.is_file():
             raise ConfigError("retarget.skeleton", f"no such file: {path}", value=str(cfg.skeleton))
-        return cls(path, cfg.map, cfg.scale)
+        return cls(path, cfg.map, cfg.scale, cfg.rest_pose, cfg.metres_per_unit)
 
     def to_table(self) -> dict:
-        """The resolved table, for writing back beside the outputs."""
+        """The resolved table, for writing back beside the outputs (defaults left out)."""
         out = {"skeleton": str(self.skeleton)}
         if self.map:
             out["map"] = dict(self.map)
         if self.scale is not None:
             out["scale"] = self.scale
+        if self.rest_pose != "auto":
+            out["rest_pose"] = self.rest_pose
+        if self.metres_per_unit is not None:
+            out["metres_per_unit"] = self.metres_per_unit
         return out
 
 
@@ -387,9 +421,53 @@ def _target_names(names: Mapping[str, str], bones: Sequence[str]) -> tuple:
     return tuple(names.get(b, b) for b in bones)
 
 
-def derive_scale(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None) -> float:
-    """Root-position scale from the skeletons: target standing leg length / source's."""
-    return leg_length_m(dst, _target_names(dict(names or {}), FEET)) / leg_length_m(src, FEET)
+def derive_scale(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None,
+                 source_of: np.ndarray | None = None, alignment: np.ndarray | None = None) -> float:
+    """Root-position scale from the skeletons: target standing leg length / source's.
+
+    With ``alignment`` (``rest_pose = "align"``: ``source_of`` and the offsets of
+    :func:`rest_alignment`) the target's legs are measured posed as the source stands
+    (:func:`aligned_leg_length_m`), so both legs are compared in the same pose.
+    """
+    feet = _target_names(dict(names or {}), FEET)
+    target = leg_length_m(dst, feet) if alignment is None else aligned_leg_length_m(src, dst, source_of,
+                                                                                     alignment, feet)
+    return target / leg_length_m(src, FEET)
+
+
+def aligned_leg_length_m(src: Skeleton, dst: Skeleton, source_of: np.ndarray, alignment: np.ndarray,
+                         feet: Sequence[str] = FEET) -> float:
+    """Standing leg length [m] of ``dst`` in the SOURCE's rest pose (:func:`leg_length_m`'s
+    measure after the source's rest pose is transferred with ``rest_pose = "align"``).
+
+    A T-pose rig's straight legs splayed like CMU's stand lower than straight: measured
+    so, the root height and stride scale by the legs as they will move, and a source
+    foot plant stays within the target leg's reach.
+    """
+    from .names import resolve_bones
+
+    leg_length_m(dst, feet)  # the same errors for missing feet and legs that do not reach down
+    feet = resolve_bones(dst, feet)
+    zero = np.zeros((1, src.n_bones, 3))
+    L_src = local_rotations(src, zero)
+    L_src[:, 0] = np.eye(3)  # the root's orientation left out, as in leg_length_m
+    angles, _ = _aligned_angles(src, zero, dst, source_of, L_src, alignment)
+    L = local_rotations(dst, angles)[0]
+    L[0] = np.eye(3)
+    W = np.empty_like(L)
+    for b in np.argsort(dst.depth, kind="stable"):
+        p = int(dst.parents[b])
+        W[b] = L[b] if p < 0 else W[p] @ L[b]
+    heights = []
+    for f in feet:
+        chain = dst.chain("root", f)
+        drop = np.cumsum([dst.length[b] * (W[b] @ dst.direction[b])[UP_AXIS] for b in chain])
+        heights.append(-min(drop.min(), 0.0))
+    h = float(np.mean(heights)) * dst.metres_per_unit
+    if not h > 0:
+        raise ConfigError("retarget.scale", f"cannot derive the scale: posed as the source stands, the legs of "
+                                            f"{dst.name!r} do not reach below the root; set retarget.scale", value=None)
+    return h
 
 
 def limb_ratios(src: Skeleton, dst: Skeleton, names: Mapping[str, str] | None = None) -> dict:
@@ -424,27 +502,110 @@ class Transfer:
     source_of: np.ndarray
     residual: np.ndarray
     scale: float
+    rest_pose: str = "keep"
+    alignment: np.ndarray | None = None
+
+
+# ------------------------------------------------------------------ rest poses
+def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction ``a`` to direction ``b`` (3,) -> (3, 3).
+
+    Exactly the identity when the unit vectors are equal; a half turn about an axis
+    perpendicular to ``a`` when they are opposite.
+    """
+    a = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=np.float64) / np.linalg.norm(b)
+    if np.array_equal(a, b):
+        return np.eye(3)
+    v = np.cross(a, b)
+    sin, cos = float(np.linalg.norm(v)), float(a @ b)
+    angle = np.arctan2(sin, cos)
+    if sin < 1e-15:
+        if cos > 0:
+            return np.eye(3)
+        v = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])  # any axis perpendicular to a
+    k = v / np.linalg.norm(v)
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
+def rest_alignment(src: Skeleton, dst: Skeleton, source_of: np.ndarray) -> np.ndarray:
+    """Per target bone, the rest offset ``Q_t`` with ``Q_t d_t = d_s``.
+
+    ``d_t``, ``d_s`` are the rest directions (``Skeleton.direction``, the bone vectors as
+    written) of target bone t and its source bone. A target motion with world rotations
+    ``W_s Q_t`` points every such bone where its source points. Where a direction is
+    undefined (a bone of length 0 on either side, an unmapped bone) the bone takes its
+    target parent's offset, so it turns with its parent's rest offset; the root's is the
+    identity (both skeletons face the same way at rest).
+
+    source_of : (J_dst,) int, from :func:`bone_map`
+    returns : (J_dst, 3, 3) float
+    """
+    Q = np.tile(np.eye(3), (dst.n_bones, 1, 1))
+    for t in np.argsort(dst.depth, kind="stable"):
+        p, s = int(dst.parents[t]), int(source_of[t])
+        if p < 0:
+            continue
+        if s >= 0 and dst.length[t] > 0 and src.length[s] > 0:
+            Q[t] = shortest_arc(dst.direction[t], src.direction[s])
+        else:
+            Q[t] = Q[p]
+    return Q
+
+
+def rest_pose_differs(src: Skeleton, dst: Skeleton, source_of: np.ndarray) -> bool:
+    """Whether ``rest_pose = "auto"`` aligns: some limb (:data:`REST_LIMBS`: upper and
+    lower arms and legs, found through the shipped name maps) points more than
+    :data:`REST_AUTO_DEG` away from its source at rest (a T-pose against CMU's splayed
+    legs, an A-pose against a T-pose); CMU subjects, their BVH release included, differ
+    by at most 0.07 deg there."""
+    from .names import resolve_bone
+
+    for name in REST_LIMBS:
+        s = src.index.get(resolve_bone(src, name))
+        hits = np.flatnonzero(source_of == s) if s is not None else ()
+        if len(hits) == 0 or not (src.length[s] > 0 and dst.length[hits[0]] > 0):
+            continue
+        a, b = src.direction[s], dst.direction[hits[0]]
+        cos = float(a @ b) / float(np.linalg.norm(a) * np.linalg.norm(b))
+        if np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) > REST_AUTO_DEG:
+            return True
+    return False
 
 
 def transfer(src: Skeleton, motion: Motion, dst: Skeleton, names: Mapping[str, str] | None = None,
-             scale: float | None = None, ground_m: float = 0.0, up_axis: int = UP_AXIS) -> Transfer:
-    """Move a motion of ``src`` onto ``dst``: same local rotations, scaled root path.
+             scale: float | None = None, ground_m: float = 0.0, up_axis: int = UP_AXIS,
+             rest_pose: str = "auto") -> Transfer:
+    """Move a motion of ``src`` onto ``dst``: same rotations, scaled root path.
 
     names : source -> target bone names for bones named differently (see :func:`bone_map`)
     scale : root-position scale; None derives it from leg lengths (:func:`derive_scale`)
     ground_m : [m] height of the floor along ``up_axis`` (0, 1, 2; CMU: 1 = y); the root
         path is scaled about the point (0, ground, 0), so the floor stays where it is
+    rest_pose : "keep": each bone keeps its local rotation ``L`` (skeletons sharing a rest
+        pose); "align": each mapped bone's world rotation is its source's composed with
+        the rest offset (:func:`rest_alignment`), so bones point the same way in the
+        world whatever the rest poses; "auto": "align" when :func:`rest_pose_differs`
     returns : Transfer (the motion lists bones for AMC writing in the source's order)
     """
+    if rest_pose not in REST_POSES:
+        raise ConfigError("retarget.rest_pose", f"must be one of {', '.join(REST_POSES)}, got {rest_pose!r}",
+                          value=rest_pose, choices=REST_POSES)
     src_of = bone_map(src, dst, names)
+    align = rest_pose == "align" or (rest_pose == "auto" and rest_pose_differs(src, dst, src_of))
+    Q = rest_alignment(src, dst, src_of) if align else None
     if scale is None:
-        scale = derive_scale(src, dst, names)
+        scale = derive_scale(src, dst, names) if Q is None else derive_scale(src, dst, names, src_of, Q)
     if scale == 1.0 and np.array_equal(src_of, np.arange(src.n_bones)) and src.same_as(dst):
         # The same skeleton at the same size: the transfer is the identity, so the motion
         # comes back as read (bit for bit, with its file text and header), not re-derived.
         return Transfer(motion, src_of, np.zeros((motion.n_frames, dst.n_bones)), 1.0)
     T = motion.n_frames
     L_src = local_rotations(src, motion.angles)
+    if align:
+        angles, residual = _aligned_angles(src, motion.angles, dst, src_of, L_src, Q)
+        return _finish(src, motion, dst, src_of, angles, residual, scale, ground_m, up_axis, "align", Q)
     angles = np.zeros((T, dst.n_bones, 3))
     residual = np.zeros((T, dst.n_bones))
     Cd = np.asarray(dst.C)
@@ -460,6 +621,11 @@ def transfer(src: Skeleton, motion: Motion, dst: Skeleton, names: Mapping[str, s
         M = Cd[t].T @ L if t == 0 else Cd[t].T @ L @ Cd[t]
         ref = motion.angles[:, s] if set(axes) == set(rotation_axes(src, s)) else None
         angles[:, t], residual[:, t] = dof_angles(M, axes, ref)
+    return _finish(src, motion, dst, src_of, angles, residual, scale, ground_m, up_axis, "keep", None)
+
+
+def _finish(src, motion, dst, src_of, angles, residual, scale, ground_m, up_axis, rest_pose, Q) -> Transfer:
+    """The target Motion around transferred angles: scaled root path, bone order, Transfer."""
     root = _scaled_root(src, motion.root, dst, scale, ground_m, up_axis)
     order = [int(np.flatnonzero(src_of == s)[0]) for s in (motion.bone_order or range(src.n_bones))
              if np.any(src_of == s)]
@@ -467,7 +633,52 @@ def transfer(src: Skeleton, motion: Motion, dst: Skeleton, names: Mapping[str, s
     order += [t for t in range(dst.n_bones) if dst.dofs[t] and t not in order]
     out = Motion(root=root, angles=angles, fps=motion.fps, first_frame=motion.first_frame,
                  bone_order=tuple(order), header=(), angle_unit=motion.angle_unit)
-    return Transfer(out, src_of, residual, float(scale))
+    return Transfer(out, src_of, residual, float(scale), rest_pose, Q)
+
+
+def _aligned_angles(src, src_angles, dst, src_of, L_src, Q) -> tuple[np.ndarray, np.ndarray]:
+    """Target dof angles for ``rest_pose = "align"``: world rotation ``W_s Q_t`` per bone.
+
+    Bones are solved parents first against the rotation the target parent really got
+    (a parent short of dofs, or without a source, leaves its error out of the child's
+    world rotation): ``L_t = W_t,parent^T W_s Q_t``, ``M_t = C_t^T L_t C_t``, decomposed
+    into the bone's dofs as in the plain transfer; the root: ``M = C^T W_s,root Q_root``.
+
+    src_angles : (T, J_src, 3) [rad] the source dofs (the branch reference of bones
+        without a rest offset); L_src : (T, J_src, 3, 3) from :func:`local_rotations`;
+        Q : (J_dst, 3, 3) from :func:`rest_alignment`
+    returns : angles (T, J_dst, 3) [rad] and residual (T, J_dst) [rad]
+    """
+    T = len(src_angles)
+    Ws = np.empty_like(L_src)
+    for b in np.argsort(src.depth, kind="stable"):
+        p = int(src.parents[b])
+        Ws[:, b] = L_src[:, b] if p < 0 else Ws[:, p] @ L_src[:, b]
+    Wt = np.empty((T, dst.n_bones, 3, 3))
+    angles = np.zeros((T, dst.n_bones, 3))
+    residual = np.zeros((T, dst.n_bones))
+    Cd = np.asarray(dst.C)
+    eye = np.eye(3)
+    for t in np.argsort(dst.depth, kind="stable"):
+        s, p = int(src_of[t]), int(dst.parents[t])
+        axes = rotation_axes(dst, t)
+        if s < 0 or not axes:
+            # no source, or no dofs: the bone stays at rest relative to its parent
+            Wt[:, t] = Cd[t] if p < 0 else Wt[:, p]
+            if s >= 0 and t > 0:
+                residual[:, t] = rotation_angle(eye, _chain_rotation(src, L_src, src_of, dst, t))
+            continue
+        wanted = Ws[:, s] @ Q[t]
+        if p < 0:
+            M = Cd[t].T @ wanted
+        else:
+            M = Cd[t].T @ np.swapaxes(Wt[:, p], -1, -2) @ wanted @ Cd[t]
+        same = (set(axes) == set(rotation_axes(src, s)) and np.array_equal(Q[t], eye)
+                and (p < 0 or np.array_equal(Q[p], eye)))
+        angles[:, t], residual[:, t] = dof_angles(M, axes, src_angles[:, s] if same else None)
+        M_fit = euler_matrix(angles[:, t] * dst.dof_mask[t], dst.rot_order[t])
+        Wt[:, t] = Cd[t] @ M_fit if p < 0 else Wt[:, p] @ Cd[t] @ M_fit @ Cd[t].T
+    return angles, residual
 
 
 def _chain_rotation(src, L_src, src_of, dst, t) -> np.ndarray:
@@ -502,11 +713,22 @@ def transfer_report(src: Skeleton, dst: Skeleton, result: Transfer, names: Mappi
         "scale": result.scale,
         "leg_length_source_m": _safe(lambda: leg_length_m(src)),
         "leg_length_target_m": _safe(lambda: leg_length_m(dst, _target_names(dict(names or {}), FEET))),
+        **({} if result.alignment is None else {"leg_length_target_aligned_m": _safe(
+            lambda: aligned_leg_length_m(src, dst, src_of, result.alignment, _target_names(dict(names or {}), FEET)))}),
         "limb_length_ratio": limb_ratios(src, dst, names),
         "unmapped_target_bones": [dst.names[t] for t in range(1, dst.n_bones) if src_of[t] < 0],
         "dropped_source_bones": lost,
         "max_residual_deg": {dst.names[t]: float(res_deg[t]) for t in range(dst.n_bones) if res_deg[t] > 1e-9},
+        "rest_pose": result.rest_pose,
+        "rest_alignment_deg": {} if result.alignment is None else _alignment_deg(dst, result),
     }
+
+
+def _alignment_deg(dst: Skeleton, result: Transfer) -> dict:
+    """[deg] per mapped target bone with dofs, the angle of its rest offset (when not 0)."""
+    deg = np.rad2deg(rotation_angle(np.eye(3), result.alignment))
+    return {dst.names[t]: float(deg[t]) for t in range(1, dst.n_bones)
+            if result.source_of[t] >= 0 and dst.dofs[t] and deg[t] > 1e-9}
 
 
 def _safe(f):
@@ -601,7 +823,8 @@ def transfer_with_plants(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, con
         found = feet.find(src_sk, motion, feet_config)
         plants_src = feet.hold(src_sk, motion, found, feet_config)
     ground = found.ground_m
-    result = transfer(src_sk, motion, dst_sk, config.map, config.scale, ground_m=ground, up_axis=up)
+    result = transfer(src_sk, motion, dst_sk, config.map, config.scale, ground_m=ground, up_axis=up,
+                      rest_pose=config.rest_pose)
     anchors = [p for p in found.plants if p.status == "pinned" and not p.partner]
     moved = move_contacts([ContactTargets(p.bone, p.start, np.array([p.first]), p.pin[None], name=p.name)
                            for p in anchors], src_sk, dst_sk, result.source_of, result.scale, ground, up)

@@ -1,6 +1,6 @@
 """The pictures in docs/render.md, made from real CMU clips by the previews' own code.
 
-    python scripts/render_figures.py [--only feet|marks] [--clip 02_01]
+    python scripts/render_figures.py [--only feet|marks|plots] [--clip 02_01]
 
 - docs/figures/feet_before_after.png: foot-plant cleanup ([feet] defaults, nothing else)
   run on a walk through the pipeline's own stages; of its toe plants, the one whose
@@ -12,6 +12,10 @@
   its foot plants and a left-hand target 10 cm above and 8 cm beside the hand on frames
   20-60, out of reach on 45-55 (solved and stability-checked): a planted foot, a reached
   target, a rolled-back frame whose target is missed.
+- docs/figures/report_error.svg, docs/figures/report_feet.svg: two of the run report's
+  per-clip plots (docs/render.md, "The run report") of ``retarget run`` with the feet
+  job (``[feet]`` defaults, render off) on the walk: max contact error per frame, and
+  each foot plant's travel in the input and in the written motion.
 
 The CMU clips are read from $RETARGET_CMU, else ../shared/data/cmu beside the
 repository. Prints what each picture shows.
@@ -53,7 +57,7 @@ def cleaned(clip: str):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clip", default="02_01", help="CMU walk (SS_TT)")
-    ap.add_argument("--only", choices=("feet", "marks"), help="make one of the two pictures")
+    ap.add_argument("--only", choices=("feet", "marks", "plots"), help="make one of the pictures")
     ap.add_argument("--out-dir", type=Path, default=ROOT / "docs" / "figures")
     args = ap.parse_args()
 
@@ -64,6 +68,31 @@ def main() -> None:
         feet_figure(args.clip, args.out_dir / "feet_before_after.png")
     if args.only in (None, "marks"):
         marks_figure(args.clip, args.out_dir / "render_marks.png")
+    if args.only in (None, "plots"):
+        plots_figures(args.clip, args.out_dir)
+
+
+def plots_figures(clip: str, out_dir: Path) -> None:
+    """The report plots of ``clip`` run through ``retarget run``'s runner with the feet job."""
+    import shutil
+    import tempfile
+
+    from retarget import report_html
+    from retarget.pipeline import prepare, run_job
+    from retarget.pipeline.runner import NoProgress
+
+    amc, asf = CMU / f"{clip}.amc", CMU / f"{clip.split('_')[0]}.asf"
+    for p in (amc, asf):
+        if not p.is_file():
+            sys.exit(f"{p}: not found (set RETARGET_CMU to the folder holding the CMU clips)")
+    with tempfile.TemporaryDirectory(prefix="retarget-figures-") as d:
+        job = Path(d) / "feet.toml"
+        job.write_text(f'[input]\nclips = "{amc.as_posix()}"\n[feet]\nenabled = true\n')
+        (summary,) = run_job(prepare(job), Path(d) / "out", workers=1, progress=NoProgress).clips
+        plots = Path(d) / "out" / clip / report_html.PLOTS_DIR
+        for name, dest in ((report_html.ERROR_PLOT, "report_error.svg"), (report_html.FEET_PLOT, "report_feet.svg")):
+            shutil.copyfile(plots / name, out_dir / dest)
+            print(f"{out_dir / dest}: {clip} ({summary['frames']} frames, {summary['status']}), {name}")
 
 
 def small_png(image) -> bytes:

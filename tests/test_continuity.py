@@ -11,6 +11,7 @@ from retarget.contacts import smoothstep_ramp
 from retarget.ik import ContactTargets, SolverConfig, continuity, solve
 from retarget.kinematics import forward_kinematics
 from retarget.obstacles import Sphere
+from retarget.obstacles.segments import bone_clearance
 from retarget.stability import StabilityConfig, check, fill_offsets
 
 from conftest import cmu_path
@@ -80,8 +81,9 @@ def test_window_partly_out_of_reach_is_continuous_by_default(sk02, walk, far_tar
     ex = independent_excess(sk02, walk, out.motion, ct)
     # The fallback interpolates between the stable neighbours: the hand drifts toward the
     # target it cannot reach instead of snapping. Where the window eases out over its 5
-    # blend frames the solution itself steps 2-3 cm beyond the goal (docs/ik.md).
-    assert ex.max() <= 0.035
+    # blend frames (the goal moving ~9 cm a frame) the thumb, on a longer lever than the
+    # hand, still steps ~1-2 mm beyond the 1 cm (docs/ik.md).
+    assert ex.max() <= 0.013
     assert out.max_added_step_m == pytest.approx(max(ex.max(), 0.0), abs=1e-9)
     # the seed's snap is what continuity avoids: it steps decimetres beyond the goal
     snap = check(sk02, walk, sol, ct, cfg, StabilityConfig(rollback="original"))
@@ -121,12 +123,12 @@ def test_a_branch_flip_is_solved_again_from_the_neighbour(sk02):
 def solve_first_pass(sk, motion, contacts, cfg, obstacles=()):
     """The solve without its warm-started second passes (every frame from its input pose)."""
     mod = sys.modules["retarget.ik.solve"]  # the module (retarget.ik.solve is also the function)
-    saved = mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS
-    mod.FINISH_ROUNDS = mod.BRANCH_ROUNDS = 0
+    saved = mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS
+    mod.FINISH_ROUNDS = mod.BRANCH_ROUNDS = mod.SMOOTH_ROUNDS = 0
     try:
         return mod.solve(sk, motion, contacts, cfg, obstacles)
     finally:
-        mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS = saved
+        mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS = saved
 
 
 def test_obstacle_frames_finish_from_a_converged_neighbour(sk02, walk):
@@ -135,8 +137,8 @@ def test_obstacle_frames_finish_from_a_converged_neighbour(sk02, walk):
     fk = forward_kinematics(sk02, walk.root, walk.angles)
     mpu = sk02.metres_per_unit
     h = sk02.bone("lhumerus")
-    centre = (fk.start[157, h] + fk.end[157, h]) / 2 * mpu
-    frames = np.arange(150, 165)
+    centre = (fk.start[160, h] + fk.end[160, h]) / 2 * mpu
+    frames = np.arange(153, 168)
     ct = [ContactTargets("lhand", "lclavicle", frames, fk.end[frames, sk02.bone("lhand")] * mpu)]
     ball = Sphere(center=centre, radius=0.04, threshold=0.05)
     cfg = SolverConfig(max_iterations=200)
@@ -162,3 +164,73 @@ def test_a_fallback_that_reaches_the_last_frame(sk02, walk):
     assert out.fallback[T - 1] and out.status[T - 1] == "rolled_back" and out.reason[T - 1]
     assert (out.status[frames[:10]] == "ok").all()
     assert np.isfinite(out.motion.angles).all()
+
+
+def test_an_ease_out_leaves_the_window_branch_gradually(sk02, walk, far_target_walk):
+    """Without the smoothing pass the ease-out's independent solves turn from the window's
+    IK branch to the input's within a few frames (~2 cm beyond the goals a step); solved
+    one after the other from the previous frame's offsets scaled by the weight ratio,
+    the ramp steps within ~1 cm of its goals."""
+    ct = far_target_walk
+    cfg = SolverConfig()
+    mod = sys.modules["retarget.ik.solve"]
+    saved = mod.SMOOTH_ROUNDS
+    mod.SMOOTH_ROUNDS = 0
+    try:
+        rough = mod.solve(sk02, walk, ct, cfg)
+    finally:
+        mod.SMOOTH_ROUNDS = saved
+    smooth = solve(sk02, walk, ct, cfg)
+    ramp = slice(170, 176)  # the transitions out of the window's last frame 170 and over its ramp
+    before = independent_excess(sk02, walk, rough.motion, ct)[ramp]
+    after = independent_excess(sk02, walk, smooth.motion, ct)[ramp]
+    assert before.max() > 0.018 and (before > 0.015).sum() >= 3  # ~2 cm beyond on three steps
+    assert after.max() < 0.013 and after.max() < before.max() / 1.5
+    assert smooth.converged[171:176].all() and smooth.warm_started[171:176].any()
+
+
+def test_steps_follow_frame_changes_exactly(sk02, walk, far_target_walk):
+    """continuity.Steps, updated frame by frame, equals the excess of a whole-clip FK."""
+    ct = far_target_walk
+    rng = np.random.default_rng(0)
+    a = np.array(walk.angles)
+    a[100:150] += rng.normal(0.0, 0.05, a[100:150].shape)
+    steps = continuity.Steps(sk02, walk, ct, a)
+    assert np.allclose(steps.excess, independent_excess(sk02, walk, walk.with_changes(angles=a), ct), atol=1e-12)
+    b = np.array(a)
+    frames = np.array([0, 5, 120, 121, 300, walk.n_frames - 1])
+    b[frames] += 0.1
+    ends = steps.ends(b, frames)
+    whole = independent_excess(sk02, walk, walk.with_changes(angles=b), ct)
+    assert np.allclose(steps.excess_with(frames, ends), whole, atol=1e-12)
+    assert not np.allclose(steps.excess, whole)  # excess_with does not change the tracker
+    steps.update(frames, ends)
+    assert np.allclose(steps.excess, whole, atol=1e-12)
+    assert steps.max_added() == pytest.approx(max(whole.max(), 0.0), abs=1e-12)
+
+
+def test_a_fallback_never_enters_an_obstacle_the_input_kept_clear_of(sk02, walk, far_target_walk):
+    """A ball where a fallback frame's interpolated arm would be, but not its input arm:
+    the fallback keeps only the share of its offset that stays clear."""
+    ct = far_target_walk
+    cfg = SolverConfig()
+    sol = solve(sk02, walk, ct, cfg)
+    plain = check(sk02, walk, sol, ct, cfg, StabilityConfig())
+    fb = np.flatnonzero(plain.fallback)
+    h = sk02.bone("lradius")
+
+    def forearm_middle(m):
+        pose = forward_kinematics(sk02, m.root, m.angles)
+        return (pose.start[:, h] + pose.end[:, h]) / 2 * sk02.metres_per_unit
+
+    moved = np.linalg.norm(forearm_middle(plain.motion)[fb] - forearm_middle(walk)[fb], axis=1)
+    at = fb[np.argmax(moved)]  # the fallback frame furthest from its input
+    ball = Sphere(center=forearm_middle(plain.motion)[at], radius=0.02, threshold=0.0)
+    pose = forward_kinematics(sk02, walk.root[at:at + 1], walk.angles[at:at + 1])
+    mpu = sk02.metres_per_unit
+    assert bone_clearance(pose.start * mpu, pose.end * mpu, [ball]).clearance.min() > 0  # every input bone is clear
+    out = check(sk02, walk, sol, ct, cfg, StabilityConfig(), [ball])
+    assert out.fallback[at] and out.min_clearance_m[at] >= 0
+    assert "stay clear of an obstacle" in out.reason[at]
+    # it still moved toward its neighbours: not the input pose
+    assert not np.allclose(out.motion.angles[at], walk.angles[at])

@@ -228,7 +228,8 @@ def test_a_plant_made_worse_is_restored_without_a_snap(tmp_path, sk02, walk):
     c = [ct.name for ct in tg.all_contacts].index("foot:ltoes#1")
     pin = tg.all_contacts[c].target[-1]
     toe_in = motion_fk(sk02, walk).end[t, sk02.index["ltoes"]] * sk02.metres_per_unit
-    np.testing.assert_allclose(result.contact_error_m[t, c], np.linalg.norm(toe_in - pin, axis=1), atol=1e-9)
+    rows = np.searchsorted(tg.all_contacts[c].frames, t)  # errors are stored per contact, on its frames
+    np.testing.assert_allclose(result.contact_error_m[c][rows], np.linalg.norm(toe_in - pin, axis=1), atol=1e-9)
     # eased back over blend_frames: the leg never steps more than the input or the wobbled
     # motion does between two frames (no snap)
     B = cfg.feet.blend_frames

@@ -38,6 +38,27 @@ def test_matches_dense_sampling_on_curved_and_flat_obstacles(rng):
     np.testing.assert_allclose(np.linalg.norm(r.normal, axis=-1), 1.0, atol=1e-12)
 
 
+def test_sphere_and_plane_segments_are_exact(rng):
+    """Sphere and Plane give a segment's clearance in closed form: never above the dense
+    sampling's minimum, and at most its sampling error below it (the 8-sample-and-refine
+    search serves the others)."""
+    obs = [Sphere((0, 1, 0), 0.2), Plane((0, 0.3, 0), (0.2, 1, 0.1))]
+    T, J = 5, 40
+    starts = rng.normal(size=(T, J, 3)) * 0.5 + [0, 0.9, 0]
+    ends = starts + rng.normal(size=(T, J, 3)) * 0.3
+    ends[0, 0] = starts[0, 0]  # a bone of length 0
+    r = bone_clearance(starts, ends, obs)
+    ref = _brute(starts, ends, obs, BONE_RADIUS_M, n=20001)
+    assert np.all(r.clearance <= ref + 1e-12)
+    assert np.max(ref - r.clearance) < 1e-6
+    for k, ob in enumerate(obs):  # each on its own, with the point where it is reached
+        one = bone_clearance(starts, ends, [ob])
+        assert np.all(one.obstacle == 0)
+        at = ob.clearance(one.point.reshape(-1, 3))[0].reshape(T, J)
+        np.testing.assert_allclose(at - BONE_RADIUS_M, one.clearance, atol=1e-12)
+    assert set(np.unique(r.obstacle)) == {0, 1}
+
+
 def test_penetration_negative_and_frame_helpers():
     ball = Sphere((0, 1, 0), 0.1)
     starts = np.array([[[-0.5, 1.0, 0.0]], [[-0.5, 1.5, 0.0]]])  # a bone through the ball, then above it

@@ -111,34 +111,112 @@ def test_index_lists_every_clip_and_escapes_text(tmp_path):
     assert not re.search(r"(src|href)=\"(https?:)?//", page)  # nothing from the network
 
 
-def test_plots_are_pngs_and_clearance_only_with_obstacles(tmp_path):
-    import imageio.v3 as iio
+SVG = "{http://www.w3.org/2000/svg}"
 
+
+def svg_tree(path: Path):
+    """A plot file parsed as XML (a malformed one fails here)."""
+    import xml.etree.ElementTree as ET
+
+    return ET.parse(path).getroot()
+
+
+def path_points(root) -> list[np.ndarray]:
+    """The data line's pieces (between NaN gaps) as (N, 2) pixel arrays."""
+    (line,) = [e for e in root.iter(SVG + "path") if e.get("stroke") == "#2b6cb0"]
+    pieces = []
+    for piece in line.get("d").split("M")[1:]:
+        pts = piece.replace("L", " ").split()
+        pieces.append(np.array([[float(v) for v in q.split(",")] for q in pts if "," in q]))
+    return pieces
+
+
+def tick_labels(root, anchor: str) -> list[tuple[float, float, str]]:
+    """(x, y, text) of the numeric labels anchored at ``anchor``: ``end`` for the y axis's
+    ticks, ``middle`` for the frame axis's (and other centred numbers)."""
+    def numeric(s):
+        try:
+            float(s)
+        except (TypeError, ValueError):
+            return False
+        return True
+
+    return [(float(e.get("x")), float(e.get("y")), e.text) for e in root.iter(SVG + "text")
+            if e.get("text-anchor") == anchor and numeric(e.text)]
+
+
+def test_plots_are_svgs_and_clearance_only_with_obstacles(tmp_path):
     out = make_run(tmp_path)
+    (out / "02_01" / "plots").mkdir()
+    (out / "02_01" / "plots" / "error.png").write_bytes(b"an older version's plot")
     write_index(out)
-    err = iio.imread(out / "02_01" / "plots" / "error.png")
-    assert err.ndim == 3 and err.shape[0] > 100 and err.std() > 5
-    assert (out / "02_01" / "plots" / "clearance.png").is_file()
-    assert (out / "02_03" / "plots" / "error.png").is_file()
-    assert not (out / "02_03" / "plots" / "clearance.png").exists()
-    assert "no obstacles: no clearance plot" in (out / "index.html").read_text()
+    err = svg_tree(out / "02_01" / "plots" / "error.svg")
+    assert err.tag == SVG + "svg" and err.get("width") == "600" and err.get("height") == "240"
+    assert err.find(SVG + "title").text.startswith("max contact error per frame")
+    (line,) = path_points(err)
+    assert len(line) == 20  # one point a frame
+    assert (out / "02_01" / "plots" / "clearance.svg").is_file()
+    assert (out / "02_03" / "plots" / "error.svg").is_file()
+    assert not (out / "02_03" / "plots" / "clearance.svg").exists()
+    assert not (out / "02_01" / "plots" / "error.png").exists()  # the old PNG is gone
+    page = (out / "index.html").read_text()
+    assert "no obstacles: no clearance plot" in page and 'src="02_01/plots/error.svg"' in page
 
 
-def test_a_reused_plot_figure_draws_what_a_new_one_does():
-    # The figures are kept from plot to plot: nothing of one plot (rolled-back bands,
-    # legend, limits) may show in the next.
-    from retarget import report_html
+def test_a_line_plot_reads_back_through_its_own_ticks():
+    # Map each point's pixel back to data with the plot's own tick labels (two labelled
+    # ticks per axis fix the linear map): it must give the frames and values drawn.
+    from retarget.report_html import _plot_svg
 
-    frame = np.arange(120)
-    quiet = (frame, np.linspace(0.0, 0.3, 120), np.zeros(120, bool))
-    busy = (frame, np.sin(frame / 9.0) * 40.0 + 5.0, (frame > 30) & (frame < 70))
-    args = ("clearance [m]", "min clearance", True)
-    report_html._figures.clear()
-    fresh = report_html._plot_png(*quiet, *args)
-    report_html._figures.clear()
-    fresh_busy = report_html._plot_png(*busy, *args)
-    assert report_html._plot_png(*quiet, *args) == fresh
-    assert report_html._plot_png(*busy, *args) == fresh_busy != fresh
+    frame = np.arange(40, 160)
+    values = np.sin(frame / 9.0) * 40.0 + 5.0
+    values[70:75] = np.nan  # a gap: two pieces
+    rolled = (frame > 100) & (frame < 120)
+    root = _svg_root(_plot_svg(frame, values, rolled, "clearance [m]", "min clearance", True))
+    pieces = path_points(root)
+    assert [len(p) for p in pieces] == [70, 45]
+    ys = tick_labels(root, "end")
+    xs = tick_labels(root, "middle")
+    (ya, va), (yb, vb) = [(y - 3.5, float(s)) for _, y, s in (ys[0], ys[-1])]  # 3.5: baseline below the tick
+    (xa, fa), (xb, fb) = [(x, float(s)) for x, _, s in (xs[0], xs[-1])]
+    pts = np.concatenate(pieces)
+    data_x = fa + (pts[:, 0] - xa) * (fb - fa) / (xb - xa)
+    data_y = va + (pts[:, 1] - ya) * (vb - va) / (yb - ya)
+    keep = np.isfinite(values)
+    np.testing.assert_allclose(data_x, frame[keep], atol=0.2)
+    np.testing.assert_allclose(data_y, values[keep], atol=0.2)
+    assert min(float(s) for *_, s in ys) <= -35.0 and max(float(s) for *_, s in ys) >= 45.0
+    # one red band for frames 101-119, from 100.5 to 119.5 on the frame axis
+    (band,) = [e for e in root.iter(SVG + "rect") if e.get("fill") == "#e53e3e" and e.get("width") != "10"]
+    left = fa + (float(band.get("x")) - xa) * (fb - fa) / (xb - xa)
+    right = fa + (float(band.get("x")) + float(band.get("width")) - xa) * (fb - fa) / (xb - xa)
+    assert abs(left - 100.5) < 0.2 and abs(right - 119.5) < 0.2
+    # the dashed zero line sits where the ticks put 0
+    (zero,) = [e for e in root.iter(SVG + "line") if e.get("stroke-dasharray")]
+    assert abs(va + (float(zero.get("y1")) - ya) * (vb - va) / (yb - ya)) < 0.05
+
+
+def test_a_long_line_keeps_its_spikes():
+    # 6,000 frames on ~520 pixel columns: the line is thinned per column, but a one-frame
+    # spike and dip still reach their pixel rows.
+    from retarget.report_html import _plot_svg
+
+    frame = np.arange(6000)
+    values = np.full(6000, 1.0)
+    values[1234], values[4321] = 9.0, -3.0
+    root = _svg_root(_plot_svg(frame, values, np.zeros(6000, bool), "error [mm]", "t", False))
+    (line,) = path_points(root)
+    assert len(line) < 3000  # thinned
+    ys = tick_labels(root, "end")
+    (ya, va), (yb, vb) = [(y - 3.5, float(s)) for _, y, s in (ys[0], ys[-1])]
+    drawn = va + (line[:, 1] - ya) * (vb - va) / (yb - ya)
+    assert abs(drawn.max() - 9.0) < 0.05 and abs(drawn.min() + 3.0) < 0.05
+
+
+def _svg_root(text: str):
+    import xml.etree.ElementTree as ET
+
+    return ET.fromstring(text)
 
 
 def test_bad_summary_names_the_file(tmp_path):
@@ -259,32 +337,64 @@ FEET_ROWS = [("ltoes", "toe", "ltoes", 12, 84, 0.060, 0.004, "pinned"),
              ("rtoes", "ankle", "rtibia", 90, 300, 0.210, 0.210, "left_alone")]
 
 
-def test_skate_plot_per_clip_from_the_feet_records(tmp_path):
-    import imageio.v3 as iio
+def feet_bars(root) -> dict:
+    """fill colour -> [(x, top, height, width)] of the skate plot's bars [px], left to right."""
+    bars: dict = {}
+    for e in root.iter(SVG + "rect"):
+        if e.find(SVG + "title") is not None:  # bars carry a tooltip; legend patches do not
+            bars.setdefault(e.get("fill"), []).append(tuple(float(e.get(k)) for k in ("x", "y", "height", "width")))
+    return bars
 
+
+def test_skate_plot_per_clip_from_the_feet_records(tmp_path):
     out = make_run(tmp_path)
     report_path = out / "02_01" / "report.json"
     report = json.loads(report_path.read_text())
-    report["summary"]["feet"] = feet_summary(FEET_ROWS)
+    rows = FEET_ROWS + [("rtoes", "toe", "rtoes", 320, 360, 0.012, 0.0, "pinned")]  # an exact pin: 0 mm
+    report["summary"]["feet"] = feet_summary(rows)
     report_path.write_text(json.dumps(report))
     page = write_index(out).read_text()
-    plot = out / "02_01" / "plots" / "feet.png"
-    assert plot.is_file() and 'src="02_01/plots/feet.png"' in page
-    assert not (out / "02_03" / "plots" / "feet.png").exists()  # no plants there
-    img = iio.imread(plot)[..., :3].astype(int)
-    assert img.shape[0] >= 280 and img.shape[1] >= 600
+    plot = out / "02_01" / "plots" / "feet.svg"
+    assert plot.is_file() and 'src="02_01/plots/feet.svg"' in page
+    assert not (out / "02_03" / "plots" / "feet.svg").exists()  # no plants there
+    root = svg_tree(plot)
+    assert int(root.get("width")) >= 600 and int(root.get("height")) >= 280
+    bars = feet_bars(root)
+    # input grey for all five, written blue for the three pinned, orange restored, slate left alone
+    assert {k: len(v) for k, v in bars.items()} == {"#a0a7b4": 5, "#2b6cb0": 3, "#dd6b00": 1, "#6b7280": 1}
+    # heights on the log axis: read each bar's top back through the decade tick labels
+    ticks = {float(s): y - 3.5 for _, y, s in tick_labels(root, "end")}
+    assert sorted(ticks) == [0.1, 1.0, 10.0, 100.0, 1000.0]
+    px_per_decade = ticks[1.0] - ticks[10.0]
 
-    def count(hex_colour):
-        rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
-        return int((np.abs(img - rgb).max(axis=-1) <= 3).sum())
+    def reads(top, want_mm):  # within 2%: pixels are written to 0.1 px
+        return abs(0.1 * 10 ** ((ticks[0.1] - top) / px_per_decade) / want_mm - 1) < 0.02
 
-    # bars: input grey for all four, written blue for the two pinned, orange restored, slate left alone
-    assert count("#a0a7b4") > 400 and count("#2b6cb0") > 200 and count("#dd6b00") > 200 and count("#6b7280") > 200
-    # the first plant's written bar (4 mm) is shorter than its input bar (60 mm), the bar just left of it
-    blue = (np.abs(img - [0x2b, 0x6c, 0xb0]).max(axis=-1) <= 3).sum(axis=0)  # bar height per column [px]
-    grey = (np.abs(img - [0xa0, 0xa7, 0xb4]).max(axis=-1) <= 3).sum(axis=0)
-    first = np.flatnonzero(blue > 5)[0]
-    assert 5 < blue[first + 2] < grey[first - 5] - 20
+    grey, blue = bars["#a0a7b4"], bars["#2b6cb0"]
+    assert reads(grey[0][1], 60.0) and reads(blue[0][1], 4.0)  # ltoes toe 60 -> 4 mm
+    assert reads(bars["#dd6b00"][0][1], 40.0) and reads(bars["#6b7280"][0][1], 210.0)
+    assert grey[0][0] < blue[0][0] < grey[1][0]  # each written bar right of its input bar
+    # the exact pin is drawn at the floor and labelled, so it does not read as missing
+    assert blue[2][2] == 0.0 and reads(blue[2][1], 0.1)
+    floor_labels = [e for e in root.iter(SVG + "text") if e.text == "<0.1"]
+    assert len(floor_labels) == 1 and abs(float(floor_labels[0].get("x")) - (blue[2][0] + blue[2][3] / 2)) < 0.2
+    # restored and left-alone plants say so under their bars, in their colour
+    labels = {e.text: e.get("fill") for e in root.iter(SVG + "text")}
+    assert labels["restored"] == "#dd6b00" and labels["left alone"] == "#6b7280"
+    assert root.find(SVG + "title").text.startswith("foot-point travel over each plant: all plants 349 -> 256.0 mm")
+
+
+def test_plot_text_from_the_report_is_escaped(tmp_path):
+    out = make_run(tmp_path)
+    report_path = out / "02_01" / "report.json"
+    report = json.loads(report_path.read_text())
+    report["summary"]["feet"] = feet_summary([(EVIL, "toe", "ltoes", 1, 9, 0.02, 0.001, "pinned")])
+    report_path.write_text(json.dumps(report))
+    write_index(out)
+    text = (out / "02_01" / "plots" / "feet.svg").read_text()
+    root = svg_tree(out / "02_01" / "plots" / "feet.svg")  # still well-formed XML
+    assert "<script" not in text and not list(root.iter(SVG + "script"))
+    assert EVIL in {e.text for e in root.iter(SVG + "text")}  # shown as text
 
 
 def test_a_missing_skate_plot_is_drawn_even_when_the_others_are_fresh(tmp_path):
@@ -296,17 +406,35 @@ def test_a_missing_skate_plot_is_drawn_even_when_the_others_are_fresh(tmp_path):
     report["summary"]["feet"] = feet_summary(FEET_ROWS[:2])
     (d / "report.json").write_text(json.dumps(report))
     names = [p.name for p in clip_plots(d)]
-    assert names == ["error.png", "clearance.png", "feet.png"]
-    (d / "plots" / "feet.png").unlink()
-    assert [p.name for p in clip_plots(d)] == names and (d / "plots" / "feet.png").is_file()
+    assert names == ["error.svg", "clearance.svg", "feet.svg"]
+    (d / "plots" / "feet.svg").unlink()
+    assert [p.name for p in clip_plots(d)] == names and (d / "plots" / "feet.svg").is_file()
     # a report in the older format (no plant records) has no skate plot, and no error
     report["summary"]["feet"] = {"plants": 3, "skate_before": {"total_m": 0.1}}
     (d / "report.json").write_text(json.dumps(report))
-    assert [p.name for p in clip_plots(d)] == ["error.png", "clearance.png"]
+    assert [p.name for p in clip_plots(d)] == ["error.svg", "clearance.svg"]
+
+
+def test_a_plot_cut_short_is_drawn_again(tmp_path):
+    # Plots are written without an fsync: after a crash one may be empty or cut short
+    # although newer than its report; it must not count as drawn.
+    from retarget.report_html import clip_plots
+
+    out = make_run(tmp_path)
+    d = out / "02_01"
+    clip_plots(d)
+    whole = (d / "plots" / "error.svg").read_bytes()
+    for broken in (b"", whole[: len(whole) // 2]):
+        (d / "plots" / "error.svg").write_bytes(broken)
+        clip_plots(d)
+        assert (d / "plots" / "error.svg").read_bytes() == whole
+    svg_tree(d / "plots" / "error.svg")
 
 
 @pytest.mark.browser
 def test_skate_plot_shows_in_chromium(tmp_path):
+    import imageio.v3 as iio
+
     out = make_run(tmp_path / "out")
     report_path = out / "02_01" / "report.json"
     report = json.loads(report_path.read_text())
@@ -317,5 +445,23 @@ def test_skate_plot_shows_in_chromium(tmp_path):
         driver.get(page.resolve().as_uri())
         images = driver.execute_script(
             "return Array.from(document.images).map(i => [i.getAttribute('src'), i.complete, i.naturalWidth]);")
-        feet = [i for i in images if i[0] == "02_01/plots/feet.png"]
+        feet = [i for i in images if i[0] == "02_01/plots/feet.svg"]
         assert len(feet) == 1 and feet[0][1] and feet[0][2] >= 600, images
+        # The browser draws the SVG: the bars' colours are on screen, a blue written bar
+        # for the pinned plants shorter than the grey input bar left of it.
+        el = driver.find_element("css selector", 'img[src="02_01/plots/feet.svg"]')
+        driver.execute_script("arguments[0].scrollIntoView({block: 'start'});", el)
+        img = iio.imread(el.screenshot_as_png)[..., :3].astype(int)
+        assert img.shape[0] >= 280, img.shape  # the whole plot is on screen
+
+        def mask(hex_colour):
+            rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+            return np.abs(img - rgb).max(axis=-1) <= 3
+
+        assert mask("#a0a7b4").sum() > 400 and mask("#2b6cb0").sum() > 200
+        assert mask("#dd6b00").sum() > 200 and mask("#6b7280").sum() > 200
+        blue, grey = mask("#2b6cb0").sum(axis=0), mask("#a0a7b4").sum(axis=0)  # bar height per column [px]
+        first = np.flatnonzero(blue > 5)[0]
+        assert 5 < blue[first + 2] < grey[first - 5] - 20
+        # text is drawn too: dark pixels under the axes (the plant labels)
+        assert (img[int(img.shape[0] * 0.75):].max(axis=-1) < 160).sum() > 150

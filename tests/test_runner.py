@@ -132,7 +132,7 @@ def test_two_workers_give_the_same_bytes(plain_run, clips):
     assert len(workers) == 2 and f"{socket.gethostname()}:{os.getpid()}" in workers
     for c in summary["clips"]:
         if c["status"] == "ok":
-            assert (out2 / c["clip"] / "plots" / "error.png").stat().st_mtime >= \
+            assert (out2 / c["clip"] / "plots" / "error.svg").stat().st_mtime >= \
                 (out2 / c["clip"] / "report.json").stat().st_mtime
     assert json.loads((out1 / "summary.json").read_text())["clips"][0]["worker"].endswith(f":{os.getpid()}")
 
@@ -215,15 +215,16 @@ def test_outputs_stay_inside_out(tmp_path):
     assert res.exit_code == 0, res.output
     new = {p for p in tmp_path.rglob("*")} - before
     assert new and all(out in p.parents or p == out or p in out.parents for p in new)
-    # A clip folder planted as a symlink to somewhere else is refused, not followed.
+    # A clip folder planted as a symlink to somewhere else is refused before any clip runs
+    # (exit 2, one line), not followed (tests/test_out_safety.py has the other paths).
     shutil.rmtree(out / "_2F.._2Fescape")
     victim = tmp_path / "victim"
     victim.mkdir()
     (out / "_2F.._2Fescape").symlink_to(victim)
     res = run(job, "--out", out, "--workers", 1, "--clips", d, "--no-resume")
-    assert res.exit_code == 1
+    assert res.exit_code == 2, res.output
     assert list(victim.iterdir()) == []
-    assert "outside the output folder" in json.loads((out / "summary.json").read_text())["clips"][0]["reason"]
+    assert "outside the output folder" in res.output and res.output.strip().count("\n") == 0
 
 
 def test_library_run_job(clips, tmp_path):
@@ -274,7 +275,7 @@ def test_a_clip_that_now_fails_leaves_no_stale_outputs(tmp_path):
     job = pipeline(tmp_path, '[[contacts]]\neffector = "lhand"\nstart = "lclavicle"\nframes = [10, 20]\npin = true\n')
     assert run(job, "--out", tmp_path / "out", "--workers", "1").exit_code == 0
     clip = tmp_path / "out" / "02_03"
-    assert (clip / "plots" / "error.png").is_file() and (clip / "02_03.amc").is_file()
+    assert (clip / "plots" / "error.svg").is_file() and (clip / "02_03.amc").is_file()
     (clips / "02_03.amc").write_text(":FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 0\n")
     r = run(job, "--out", tmp_path / "out", "--workers", "1")
     assert r.exit_code == 1

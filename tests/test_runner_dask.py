@@ -34,9 +34,9 @@ def test_unreachable_scheduler_is_a_usage_error(tmp_path, monkeypatch):
     from retarget.errors import ConfigError
     from retarget.pipeline import runner
 
-    monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT", "1s")
+    monkeypatch.setenv(runner.SCHEDULER_TIMEOUT_ENV, "1")
 
     make_clips(tmp_path)
     job = prepare(pipeline(tmp_path))
-    with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"):
+    with pytest.raises(ConfigError, match="no Dask scheduler answered at tcp://127.0.0.1:1 within 1 s"):
         run_job(job, tmp_path / "o", scheduler="tcp://127.0.0.1:1", progress=NoProgress)

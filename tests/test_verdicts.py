@@ -104,7 +104,7 @@ def test_a_target_partly_out_of_reach_needs_review_with_counts_an_independent_fk
     assert "1 clip: 0 ok, 1 review, 0 failed" in res.output
     assert "02_01 review 343 frames" in res.output and s["reason"] in res.output
     # A review clip is a processed clip: plots drawn, and a rerun skips it as complete.
-    assert (out / "02_01" / "plots" / "error.png").is_file()
+    assert (out / "02_01" / "plots" / "error.svg").is_file()
     again = run(p, "--out", out, "--workers", 1)
     assert again.exit_code == 0 and "(already done)" in again.output
     (clip,) = json.loads((out / "summary.json").read_text())["clips"]
@@ -210,7 +210,8 @@ def test_a_reason_names_the_worst_contacts_first_and_counts_the_rest():
                            "2 more contacts missed or rolled back; 2 frames penetrate an obstacle (by up to 0.004 m)")
     clean = verdicts.verdict({"contacts": recs[:1], "rolled_back": 0, "penetrating_frames": 0, "limit_violations": 0})
     assert clean == {"status": "ok", "warnings": [], "reason": ""}
-    assert verdicts.verdict({"contacts": [], "rolled_back": 0}, finite=False)["status"] == "review"
+    # a non-finite value is never ok nor review (issue 20): the clip failed
+    assert verdicts.verdict({"contacts": [], "rolled_back": 0}, finite=False)["status"] == "failed"
     many = [f"foot plant foot:ltoes#{i} left alone" for i in range(5)]
     v = verdicts.verdict({"contacts": [], "rolled_back": 0}, many)
     assert v["warnings"] == many and v["reason"] == "; ".join(many[:3] + ["2 more warnings"])

@@ -12,7 +12,7 @@ from ..acclaim import atomic_write_text, format_asf, write_amc
 from ..bvh import is_bvh, units_note, write_bvh
 from ..clips import read_clip
 from ..errors import ConfigError
-from .common import EXIT_USAGE, fail, friendly_errors
+from .common import EXIT_USAGE, check_out_file, fail, friendly_errors
 
 
 class Units(str, Enum):
@@ -39,6 +39,9 @@ def export(
         fail("--skeleton: an AMC clip needs its ASF skeleton", EXIT_USAGE)
     if suffix == ".amc" and not is_bvh(clip):
         fail(f"--to: {clip.name} is an AMC clip already; export it to .bvh", EXIT_USAGE)
+    check_out_file(to, "--to")
+    if suffix == ".amc":
+        check_out_file(to.with_suffix(".asf"), "--to")
     with friendly_errors():
         sk, motion = read_clip(clip, skeleton, fps=fps, bvh_metres_per_unit=metres_per_unit)
         if is_bvh(clip):

@@ -9,18 +9,20 @@ from typing import Annotated, Optional
 import typer
 
 from ..errors import ConfigError, ParseError
-from .common import EXIT_FAILED, EXIT_USAGE, fail, friendly_errors
+from .common import EXIT_FAILED, EXIT_USAGE, check_out_folder, fail, friendly_errors
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    """``640x480`` -> (640, 480); both at least 16 px."""
+    """``640x480`` -> (640, 480); both 16..8192 px (the range ``[render] size`` has too)."""
+    from ..render.preview import MAX_SIZE_PX, MIN_SIZE_PX  # here: the command line starts without the renderer
+
     parts = text.lower().replace("×", "x").split("x")
     try:
         w, h = (int(p) for p in parts)
     except ValueError:
         fail(f"--size: expected WIDTHxHEIGHT in pixels (e.g. 640x480), got {text!r}", EXIT_USAGE)
-    if w < 16 or h < 16 or w > 8192 or h > 8192:
-        fail(f"--size: width and height must be 16..8192 pixels, got {text!r}", EXIT_USAGE)
+    if not (MIN_SIZE_PX <= w <= MAX_SIZE_PX and MIN_SIZE_PX <= h <= MAX_SIZE_PX):
+        fail(f"--size: width and height must be {MIN_SIZE_PX}..{MAX_SIZE_PX} pixels, got {text!r}", EXIT_USAGE)
     return w, h
 
 
@@ -64,6 +66,7 @@ def render(
                      "folder", EXIT_USAGE)
             if out is None:
                 fail("--out/-o: needed for a single clip (the folder for its previews)", EXIT_USAGE)
+            check_out_folder(out, "--out/-o")
             _render_clip(target, clip, out, every or 10, wh or (640, 480), True if video is None else video, compare,
                          fps, feet)
 
@@ -167,9 +170,10 @@ def _render_run(out_dir: Path, every, size, video) -> None:
         table = cfg.get("render", {}) if isinstance(cfg.get("render"), dict) else {}
         inp = cfg.get("input", {}) if isinstance(cfg.get("input"), dict) else {}
         bvh_mpu = inp.get("bvh_metres_per_unit")
-        # the [input] unit overrides apply to the clips' own skeletons, not to a [retarget] target
+        # the [input] unit overrides apply to the clips' own skeletons, [retarget] metres_per_unit to its target
         own = "retarget" not in cfg
-        sk = read_skeleton_file(src["skeleton"], None if not own else bvh_mpu if is_bvh(src["skeleton"])
+        target_mpu = cfg["retarget"].get("metres_per_unit") if isinstance(cfg.get("retarget"), dict) else None
+        sk = read_skeleton_file(src["skeleton"], target_mpu if not own else bvh_mpu if is_bvh(src["skeleton"])
                                 else inp.get("metres_per_unit"))
         motion = _read_motion(_motion_file(d), sk, src["fps"], bvh_mpu)
         original = _read_motion(src["input"], sk, src["fps"], bvh_mpu) if src["input"] is not None else None
@@ -197,7 +201,7 @@ def _decorations(cfg: dict, clip_dir: Path, sk, motion):
     if cfg.get("obstacles"):
         from ..obstacles import obstacles_from_config
 
-        obstacles = obstacles_from_config(cfg["obstacles"], clip_dir)
+        obstacles = obstacles_from_config(cfg["obstacles"], clip_dir, clip=clip_dir.name)
     if cfg.get("contacts"):
         from ..contacts import contacts_from_config
 

@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Optional
 
-import typer
-
-from .common import EXIT_USAGE, fail, friendly_errors, is_tty
+from .common import EXIT_USAGE, check_out_folder, fail, friendly_errors, is_tty
+from .direct import typer  # imported on first use: `retarget run` starts without it
 
 
 def run(
@@ -34,12 +33,15 @@ def run(
         fail(f"--workers: must be >= 1, got {workers}", EXIT_USAGE)
     if workers is not None and scheduler:
         fail("--workers and --scheduler exclude each other (the cluster decides its workers)", EXIT_USAGE)
+    out_dir = out if out is not None else Path("out") / pipeline.stem
+    check_out_folder(out_dir, "--out")
     with friendly_errors():
         job = prepare(pipeline, clips)
         for line in units_lines([t.amc for t in job.tasks], job.config.input.bvh_metres_per_unit):
             typer.echo(line, err=True)
-        out_dir = out if out is not None else Path("out") / pipeline.stem
         result = run_job(job, out_dir, workers=workers, scheduler=scheduler, resume=resume,
                          progress=lambda n: make_progress(n, is_tty()))
+    for line in result.errors:  # summary.json or index.html not written (a full disk): exit 1
+        typer.echo(f"error: {line}", err=True)
     typer.echo(f"{result.closing_line()}; outputs in {result.out} ({result.seconds:.1f} s)", err=True)
     raise typer.Exit(result.exit_code_for(strict))

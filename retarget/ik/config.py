@@ -3,14 +3,26 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import ConfigError
 from ..skeleton import Motion
 
+if TYPE_CHECKING:
+    from .continuity import Steps
+
 METHODS = ("pinv", "dls")
 LIMIT_POLICIES = ("hold", "clamp", "off")
+#: Ranges of the numeric ``[solver]`` keys (docs/pipeline.md). A step above 2
+#: overshoots every iteration by more than the error it corrects, so the angles grow
+#: without bound; a step or a non-zero damping below their minimum makes the solver's
+#: ratios overflow. The upper bounds are far beyond any use and keep the arithmetic finite.
+STEP_RANGE = (1e-3, 2.0)
+MAX_EPSILON_M = 10.0
+MAX_ITERATIONS = 10_000
+DAMPING_RANGE_M = (1e-6, 10.0)  # or exactly 0 (no damping)
 
 
 def _positive(key: str, value, integer: bool = False, allow_zero: bool = False):
@@ -21,6 +33,17 @@ def _positive(key: str, value, integer: bool = False, allow_zero: bool = False):
     if value < 0 or (value == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise ConfigError(key, f"must be {bound}, got {value!r}", value=value)
+
+
+def _at_most(key: str, value, limit, unit: str = ""):
+    if value > limit:
+        raise ConfigError(key, f"must be at most {limit:g}{unit}, got {value!r}", value=value)
+
+
+def _at_least(key: str, value, limit, unit: str = "", zero: bool = False):
+    if value < limit and not (zero and value == 0):
+        raise ConfigError(key, f"must be at least {limit:g}{unit}{' (or 0)' if zero else ''}, got {value!r}",
+                          value=value)
 
 
 def _choice(key: str, value, choices):
@@ -36,12 +59,13 @@ class SolverConfig:
 
     method : "pinv" (SVD pseudo-inverse, step-scaled: the seed's method) or "dls"
         (damped least squares, damping grows near singularities)
-    step : scale of every update (1.0 = full Gauss-Newton step)
-    epsilon : [m] a contact is reached when its effector is this close to the target
-    max_iterations : iterations per frame at most
+    step : scale of every update (1.0 = full Gauss-Newton step), in STEP_RANGE
+    epsilon : [m] a contact is reached when its effector is this close to the target,
+        in (0, MAX_EPSILON_M]
+    max_iterations : iterations per frame at most, 1..MAX_ITERATIONS
     joint_limits : "hold" (never further outside the ASF range than the input),
         "clamp" (plain clamp to the ASF range, the seed's) or "off"
-    damping : [m] DLS base damping
+    damping : [m] DLS base damping, 0 or in DAMPING_RANGE_M
     chunk_frames : frames solved together in one batch (bounds memory)
     """
 
@@ -57,9 +81,15 @@ class SolverConfig:
         _choice("solver.method", self.method, METHODS)
         _choice("solver.joint_limits", self.joint_limits, LIMIT_POLICIES)
         _positive("solver.step", self.step)
+        _at_least("solver.step", self.step, STEP_RANGE[0])
+        _at_most("solver.step", self.step, STEP_RANGE[1])
         _positive("solver.epsilon", self.epsilon)
+        _at_most("solver.epsilon", self.epsilon, MAX_EPSILON_M, " [m]")
         _positive("solver.max_iterations", self.max_iterations, integer=True)
+        _at_most("solver.max_iterations", self.max_iterations, MAX_ITERATIONS)
         _positive("solver.damping", self.damping, allow_zero=True)
+        _at_least("solver.damping", self.damping, DAMPING_RANGE_M[0], " [m]", zero=True)
+        _at_most("solver.damping", self.damping, DAMPING_RANGE_M[1], " [m]")
         _positive("solver.chunk_frames", self.chunk_frames, integer=True)
 
 
@@ -125,6 +155,8 @@ class Solution:
         output over the active frames, [deg/frame^2]), for reports
     warm_started : (T,) bool, frames solved again from a neighbour's solution to stay on
         its IK branch (None: not recorded)
+    steps : continuity.Steps of ``motion`` (the input's and the solution's bone ends and
+        the excess of every transition), for the check to reuse (None: not computed)
     """
 
     motion: Motion
@@ -135,6 +167,7 @@ class Solution:
     min_clearance_m: np.ndarray
     jitter: dict = field(default_factory=dict)
     warm_started: np.ndarray | None = None
+    steps: Steps | None = None
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

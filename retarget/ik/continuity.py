@@ -40,10 +40,15 @@ def goal_change(sk: Skeleton, p_in_m: np.ndarray, contacts: Sequence) -> np.ndar
     T = len(p_in_m)
     change = np.zeros(max(T - 1, 0))
     for c in contacts:
-        off = np.zeros((T, 3))
         f = np.asarray(c.frames)
-        off[f] = c.weights()[:, None] * (np.asarray(c.target) - p_in_m[f, sk.bone(c.effector)])
-        np.maximum(change, np.linalg.norm(np.diff(off, axis=0), axis=1), out=change)
+        if not len(f):
+            continue
+        # the offset is 0 off the contact's frames: only the transitions from the frame
+        # before its first to the frame after its last can change (O(K), not O(T), per contact)
+        a, b = max(int(f[0]) - 1, 0), min(int(f[-1]) + 1, T - 1)
+        off = np.zeros((b - a + 1, 3))
+        off[f - a] = c.weights()[:, None] * (np.asarray(c.target) - p_in_m[f, sk.bone(c.effector)])
+        np.maximum(change[a:b], np.linalg.norm(np.diff(off, axis=0), axis=1), out=change[a:b])
     return change
 
 
@@ -65,21 +70,118 @@ def bone_ends_m(sk: Skeleton, motion: Motion) -> np.ndarray:
 
 
 def excess_steps(sk: Skeleton, original: Motion, final: Motion, contacts: Sequence,
-                 p_in_m: np.ndarray | None = None) -> np.ndarray:
+                 p_in_m: np.ndarray | None = None, p_out_m: np.ndarray | None = None) -> np.ndarray:
     """(T-1,) [m] per transition f -> f+1: largest added step over bone ends minus the
     goals' own change (negative where the motion steps less than its goals allow).
 
-    p_in_m : the input's :func:`bone_ends_m` when the caller has it
+    p_in_m, p_out_m : the input's and ``final``'s :func:`bone_ends_m` when the caller has them
     """
     if original.n_frames < 2:
         return np.zeros(0)
     p_in = bone_ends_m(sk, original) if p_in_m is None else p_in_m
-    p_out = bone_ends_m(sk, final)
+    p_out = bone_ends_m(sk, final) if p_out_m is None else p_out_m
     added = np.linalg.norm(np.diff(p_out, axis=0) - np.diff(p_in, axis=0), axis=2).max(axis=1)
     return added - goal_change(sk, p_in, contacts)
 
 
-def max_added_step(sk: Skeleton, original: Motion, final: Motion, contacts: Sequence) -> float:
-    """[m] the largest step of ``final`` beyond what its goals ask (0 when none exceeds them)."""
-    ex = excess_steps(sk, original, final, contacts)
+class Steps:
+    """The excess (:func:`excess_steps`) of a motion that changes frame by frame.
+
+    One FK of the input and of the frames the motion moves from it, then FK of only the
+    frames that change: the passes that solve a few frames again compare candidates
+    without an FK of the whole clip per candidate.
+
+    sk, original : the skeleton and the input motion; contacts : as :func:`goal_change`
+    angles : (T, J, 3) [rad] the motion's dofs now (None: the input's)
+    p_in : the input's :func:`bone_ends_m` when the caller has it
+
+    Attributes: ``p_in``, ``p_out`` (T, J, 3) [m] bone ends of the input and of the motion
+    now; ``allow`` (T-1,) [m] the goals' own change; ``excess`` (T-1,) [m].
+    """
+
+    def __init__(self, sk: Skeleton, original: Motion, contacts: Sequence, angles: np.ndarray | None = None,
+                 p_in: np.ndarray | None = None):
+        self.sk, self.original = sk, original
+        self.p_in = bone_ends_m(sk, original) if p_in is None else p_in
+        self.allow = goal_change(sk, self.p_in, contacts)
+        self.p_out = np.array(self.p_in)
+        if angles is not None:
+            moved = np.flatnonzero((np.asarray(angles) != original.angles).any(axis=(1, 2)))
+            for a in range(0, len(moved), CHUNK_FRAMES):  # in chunks: no whole-clip temporaries
+                idx = moved[a:a + CHUNK_FRAMES]
+                self.p_out[idx] = self.ends_of(idx, angles[idx])
+        T = original.n_frames
+        self.excess = np.empty(max(T - 1, 0))
+        for a in range(0, T - 1, CHUNK_FRAMES):
+            b = min(T - 1, a + CHUNK_FRAMES)
+            step = (self.p_out[a + 1:b + 1] - self.p_out[a:b]) - (self.p_in[a + 1:b + 1] - self.p_in[a:b])
+            self.excess[a:b] = np.linalg.norm(step, axis=2).max(axis=1) - self.allow[a:b]
+
+    def ends(self, angles: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """(F, J, 3) [m] bone ends of ``frames`` posed with ``angles`` ((T, J, 3) [rad])."""
+        frames = np.asarray(frames)
+        return self.ends_of(frames, np.asarray(angles)[frames])
+
+    def ends_of(self, frames: np.ndarray, angles_f: np.ndarray) -> np.ndarray:
+        """(F, J, 3) [m] bone ends of ``frames`` posed with ``angles_f`` ((F, J, 3) [rad])."""
+        frames = np.asarray(frames)
+        o, sk = self.original, self.sk
+        out = np.empty((len(frames), sk.n_bones, 3))
+        for a in range(0, len(frames), CHUNK_FRAMES):
+            idx = frames[a:a + CHUNK_FRAMES]
+            tr = None if o.translation is None else o.translation[idx]
+            st = None if o.stretch is None else o.stretch[idx]
+            out[a:a + len(idx)] = forward_kinematics(sk, o.root[idx], angles_f[a:a + len(idx)], tr, st).end
+        out *= sk.metres_per_unit
+        return out
+
+    def _excess_at(self, tr: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Excess of transitions ``tr`` whose frames' bone ends are ``a`` (from) and ``b`` (to)."""
+        if not len(tr):
+            return np.zeros(0)
+        d_in = self.p_in[tr + 1] - self.p_in[tr]
+        return np.linalg.norm((b - a) - d_in, axis=2).max(axis=1) - self.allow[tr]
+
+    def _touching(self, frames: np.ndarray) -> np.ndarray:
+        T = len(self.p_in)
+        tr = np.concatenate([np.asarray(frames) - 1, np.asarray(frames)])
+        return np.unique(tr[(tr >= 0) & (tr < T - 1)])
+
+    def excess_with(self, frames: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """(T-1,) [m] the excess if ``frames`` ((F,) sorted unique) had bone ends ``ends`` ((F, J, 3) [m])."""
+        out = np.array(self.excess)
+        tr = self._touching(frames)
+        if len(tr):
+            pos = np.full(len(self.p_in), -1)
+            pos[frames] = np.arange(len(frames))
+
+            def at(g):
+                p = self.p_out[g]
+                mine = pos[g] >= 0
+                p[mine] = ends[pos[g][mine]]
+                return p
+
+            out[tr] = self._excess_at(tr, at(tr), at(tr + 1))
+        return out
+
+    def update(self, frames: np.ndarray, ends: np.ndarray) -> None:
+        """The motion's ``frames`` ((F,) sorted unique) now have bone ends ``ends`` [m]."""
+        if len(frames):
+            self.excess = self.excess_with(frames, ends)
+            self.p_out[frames] = ends
+
+    def beyond(self) -> float:
+        """[m] the excess over TOLERANCE_M, summed over the clip's transitions."""
+        return float(np.maximum(self.excess - TOLERANCE_M, 0.0).sum())
+
+    def max_added(self) -> float:
+        """[m] the largest step beyond the goals (0 when none exceeds them)."""
+        return float(max(self.excess.max(), 0.0)) if len(self.excess) else 0.0
+
+
+def max_added_step(sk: Skeleton, original: Motion, final: Motion, contacts: Sequence,
+                   p_in_m: np.ndarray | None = None, p_out_m: np.ndarray | None = None) -> float:
+    """[m] the largest step of ``final`` beyond what its goals ask (0 when none exceeds
+    them); ``p_in_m``, ``p_out_m`` as :func:`excess_steps`."""
+    ex = excess_steps(sk, original, final, contacts, p_in_m, p_out_m)
     return float(max(ex.max(), 0.0)) if len(ex) else 0.0

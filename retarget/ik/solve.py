@@ -17,8 +17,10 @@ Jacobian. Frames stop independently (all contacts within epsilon, and no bone in
 add a secondary step in the exact (SVD) null space of the contact rows, over the dofs
 off their bounds, shortened to stay within the limits (see :func:`_nullspace_step`).
 
-Frames are grouped by which contacts are active; a group is solved through a pool of at
-most ``chunk_frames`` frames that finished frames leave and new ones join. Each frame
+Frames are grouped by the chains of their active contacts (the k-th and the (k+1)-th
+plant of a foot are other contacts on the same bones: one group, whose frames differ only
+in their goals); a group is solved through a pool of at most ``chunk_frames`` frames that
+finished frames leave and new ones join. Each frame
 starts from its input pose and is iterated on its own data only, so results do not
 depend on the chunk size and windows blend in and out through ``ContactTargets.weight``.
 """
@@ -27,13 +29,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import RetargetError
 from ..kinematics import forward_kinematics
 from ..skeleton import Motion, Skeleton
 from . import continuity, tasks
+from .activity import Activity
 from .chains import Problem, build_problem
 from .config import ContactTargets, Solution, SolverConfig
 from .jacobian import Base, base_slots, chain_fk, check_supported, contact_jacobian, point_jacobian
@@ -72,20 +75,11 @@ SECONDARY_PASSES = 3
 ADMIT_FRACTION = 0.25
 
 
-def activity(contacts: Sequence[ContactTargets], T: int) -> tuple[np.ndarray, np.ndarray]:
-    """Which contact is active on which frame.
-
-    returns : active (T, C) bool, row (T, C) int = index into the contact's arrays (-1: inactive)
-    """
-    C = len(contacts)
-    row = np.full((T, C), -1, dtype=np.int64)
-    for c, ct in enumerate(contacts):
-        if len(ct.frames) and ct.frames[-1] >= T:
-            raise RetargetError(
-                f"contact {ct.label}: frame {int(ct.frames[-1])} is beyond the clip's {T} frames"
-            )
-        row[ct.frames, c] = np.arange(len(ct.frames))
-    return row >= 0, row
+def activity(contacts: Sequence[ContactTargets], T: int) -> Activity:
+    """Which contact is active on which frame: the active (frame, contact) pairs, each with
+    its row (index into the contact's arrays), stored sparsely (:class:`Activity`: O(T + N)
+    for N pairs, not a (T, C) table: every foot plant is a contact of its own)."""
+    return Activity.of(contacts, T)
 
 
 def goals(contacts, rows: np.ndarray, p_input_m: np.ndarray) -> np.ndarray:
@@ -555,15 +549,10 @@ def _solve_frames(sk: Skeleton, pr: Problem, motion: Motion, frames, contacts, r
     return out_q, out_err, out_it, out_ok
 
 
-def _patterns(act: np.ndarray):
-    """Distinct rows of ``act`` (K, C) bool in lexicographic order, and each row's pattern index (K,)."""
-    C = act.shape[1]
-    if C > 62:
-        patterns, which = np.unique(act, axis=0, return_inverse=True)
-        return patterns, which.ravel()
-    code = act.astype(np.int64) @ (np.int64(1) << np.arange(C - 1, -1, -1, dtype=np.int64))
-    codes, which = np.unique(code, return_inverse=True)
-    patterns = ((codes[:, None] >> np.arange(C - 1, -1, -1)) & 1).astype(bool)
+def _patterns(cid: np.ndarray):
+    """Distinct rows of ``cid`` (K, M) int (the contacts active on each frame, padded with
+    -1; see :meth:`Activity.table`), and each row's pattern index (K,)."""
+    patterns, which = np.unique(cid, axis=0, return_inverse=True)
     return patterns, which.ravel()
 
 
@@ -573,6 +562,7 @@ def solve(
     contacts: Sequence[ContactTargets],
     config: SolverConfig,
     obstacles: Sequence = (),
+    bone_ends: np.ndarray | None = None,
 ) -> Solution:
     """Solve every frame with an active contact; frames without one keep the input pose.
 
@@ -585,31 +575,34 @@ def solve(
     sk, motion : the clip; contacts : resolved contacts (targets [m]); config : SolverConfig
     obstacles : retarget.obstacles.Obstacle objects (``clearance(points_m, cutoff)``,
         ``threshold`` [m], ``repulsion`` "bone" | "seed")
+    bone_ends : (T, J, 3) [m] ``continuity.bone_ends_m(sk, motion)`` when the caller has it
     returns : Solution (not converging is a result: ``converged`` False, ``error_m`` set)
     """
     contacts = list(contacts)
     obstacles = list(obstacles)
     T = motion.n_frames
-    act, row = activity(contacts, T)
+    act = activity(contacts, T)
     angles = np.array(motion.angles)
     error = np.zeros(T)
     iters = np.zeros(T, dtype=np.int64)
     conv = np.ones(T, dtype=bool)
-    any_act = act.any(axis=1)
-    resolved = None
+    any_act = act.active
+    resolved = steps = None
     if contacts:
         for c in contacts:  # chains are checked before any frame is solved
             sk.chain(c.start, c.effector)
         state = (angles, error, iters, conv)
-        _solve_set(sk, motion, contacts, config, obstacles, np.flatnonzero(any_act), act, row, state)
+        _solve_set(sk, motion, contacts, config, obstacles, np.flatnonzero(any_act), act, into=state)
         resolved = np.zeros(T, dtype=bool)
         if any(getattr(o, "repulsion", "bone") == "bone" for o in obstacles) and config.joint_limits != "off":
-            _restart_unlimited(sk, motion, contacts, config, obstacles, act, row, state, resolved)
+            _restart_unlimited(sk, motion, contacts, config, obstacles, act, state, resolved)
         if T > 1:
-            p_in = continuity.bone_ends_m(sk, motion)
-            near = _similar_neighbours(sk, contacts, act, row, p_in)
-            _finish_from_neighbours(sk, motion, contacts, config, obstacles, act, row, state, resolved, near)
-            resolved |= _consistent_branches(sk, motion, contacts, config, obstacles, act, row, state, p_in, near)
+            p_in = continuity.bone_ends_m(sk, motion) if bone_ends is None else bone_ends
+            near = _similar_neighbours(sk, contacts, act, p_in)
+            _finish_from_neighbours(sk, motion, contacts, config, obstacles, act, state, resolved, near)
+            steps = continuity.Steps(sk, motion, contacts, angles, p_in)
+            resolved |= _consistent_branches(sk, motion, contacts, config, obstacles, act, state, steps, near)
+            _smooth_steps(sk, motion, contacts, config, obstacles, act, state, steps, resolved, near)
     out = motion.with_changes(angles=angles)
     clearance = np.full(T, np.inf)
     if obstacles and contacts:
@@ -617,6 +610,7 @@ def solve(
     return Solution(
         motion=out, active=any_act, error_m=error, iterations=iters, converged=conv,
         min_clearance_m=clearance, jitter=jitter(motion, out, any_act, contacts, sk), warm_started=resolved,
+        steps=steps,
     )
 
 
@@ -625,25 +619,90 @@ def _warm_config(config: SolverConfig) -> SolverConfig:
     return replace(config, max_iterations=min(config.max_iterations, WARM_ITERATIONS))
 
 
-def _solve_set(sk, motion, contacts, config, obstacles, frames, act, row, state, seed_angles=None) -> None:
+class _Trial(NamedTuple):
+    """Solutions of some frames of a clip (a pass's candidates; never a whole-clip copy).
+
+    frames : (F,) sorted; angles : (F, J, 3) [rad]; error : (F,) [m]; iterations : (F,);
+    converged : (F,) bool
+    """
+
+    frames: np.ndarray
+    angles: np.ndarray
+    error: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+    def at(self, frames) -> np.ndarray:
+        """(K,) positions of ``frames`` (each one of :attr:`frames`) in the arrays."""
+        return np.searchsorted(self.frames, frames)
+
+    @staticmethod
+    def merge(trials) -> "_Trial":
+        """One trial of the frames of several (disjoint) ones."""
+        order = np.argsort(np.concatenate([t.frames for t in trials]), kind="stable")
+        return _Trial(*(np.concatenate(parts)[order] for parts in zip(*trials)))
+
+
+def _solve_set(sk, motion, contacts, config, obstacles, frames, act, seeds=None, into=None) -> "_Trial | None":
     """Solve ``frames`` (sorted; each has an active contact), grouped by active contacts.
 
-    state : (angles (T, J, 3), error (T,), iterations (T,), converged (T,)), written in place
-    seed_angles : (T, J, 3) [rad] where each frame's chain dofs start (None: the input)
+    seeds : (F, J, 3) [rad] where each frame's chain dofs start (None: the input)
+    into : (angles (T, J, 3), error (T,), iterations (T,), converged (T,)) to write the
+        results into (the first pass), or None: they are returned as a :class:`_Trial`
+        (dofs off the frame's chains keep the input's values, as everywhere)
     """
-    angles, error, iters, conv = state
-    patterns, which = _patterns(act[frames])
+    frames = np.asarray(frames)
+    F = len(frames)
+    trial = None
+    if into is None:
+        trial = _Trial(frames, np.array(motion.angles[frames]), np.zeros(F), np.zeros(F, np.int64), np.ones(F, bool))
+        dst, pos = trial[1:], np.arange(F)
+    else:
+        dst, pos = into, frames
+    angles, error, iters, conv = dst
+    cid, rows = act.table(frames)
+    patterns, which = _patterns(cid)
+    order = np.argsort(which, kind="stable")  # each pattern's frames, in frame order
+    bounds = np.searchsorted(which[order], np.arange(len(patterns) + 1))
+    # Patterns with the same chains (the k-th plant of a foot and its (k+1)-th: other
+    # contacts, the same bones) are one problem, solved in one pool: their frames differ
+    # only in their goals.
+    groups = {}  # ((start, effector), ...) -> the patterns with those chains
     for k, pat in enumerate(patterns):
-        cs = [c for c, a in zip(contacts, pat) if a]
-        pr = build_problem(sk, [(c.start, c.effector) for c in cs])
+        groups.setdefault(tuple((contacts[c].start, contacts[c].effector) for c in pat if c >= 0), []).append(k)
+    for chains, ks in groups.items():
+        pr = build_problem(sk, list(chains))
         check_supported(sk, pr, motion)
-        fr = frames[which == k]
+        sel = np.sort(np.concatenate([order[bounds[k]:bounds[k + 1]] for k in ks]))  # in frame order
+        C = len(chains)
+        target, weight = np.empty((len(sel), C, 3)), np.empty((len(sel), C))
+        for k in ks:
+            mine = which[sel] == k
+            for slot, c in enumerate(c for c in patterns[k] if c >= 0):
+                r = rows[sel[mine], slot]
+                target[mine, slot] = contacts[c].target[r]
+                weight[mine, slot] = contacts[c].weights()[r]
+        goals_of = [_Goal(eff, target[:, slot], weight[:, slot]) for slot, (_, eff) in enumerate(chains)]
+        fr, at = frames[sel], pos[sel]
         vb, va = pr.variables[:, 0], pr.variables[:, 1]
-        seed = None if seed_angles is None else seed_angles[fr[:, None], vb, va].T
-        q, err, it, ok = _solve_frames(sk, pr, motion, fr, cs, row[fr][:, np.flatnonzero(pat)], config,
-                                       obstacles, seed)
-        angles[fr[:, None], vb, va] = q.T
-        error[fr], iters[fr], conv[fr] = err, it, ok
+        seed = None if seeds is None else seeds[sel[:, None], vb, va].T
+        own = np.broadcast_to(np.arange(len(sel))[:, None], (len(sel), C))
+        q, err, it, ok = _solve_frames(sk, pr, motion, fr, goals_of, own, config, obstacles, seed)
+        angles[at[:, None], vb, va] = q.T
+        error[at], iters[at], conv[at] = err, it, ok
+    return trial
+
+
+class _Goal(NamedTuple):
+    """One chain slot's goals over a set of frames (row i = the i-th frame), in the shape
+    :func:`goals` reads a ContactTargets: ``effector``, ``target`` (F, 3) [m], ``weights()``."""
+
+    effector: str
+    target: np.ndarray
+    weight: np.ndarray
+
+    def weights(self) -> np.ndarray:
+        return self.weight
 
 
 #: rounds of :func:`_consistent_branches` at most, and the frames it may solve again in
@@ -654,15 +713,16 @@ BRANCH_BUDGET = 0.5
 WARM_ITERATIONS = 30
 
 
-def _adopt(state, trial, frames, warm) -> None:
-    """Copy ``frames`` of a warm-started ``trial`` (angles, error, iterations, converged)
-    into ``state`` and mark them in ``warm``."""
-    for new, old in zip(trial, state):
-        old[frames] = new[frames]
+def _adopt(state, trial: _Trial, frames, warm) -> None:
+    """Copy ``frames`` of a warm-started ``trial`` into ``state`` (angles, error,
+    iterations, converged) and mark them in ``warm``."""
+    i = trial.at(frames)
+    for new, old in zip(trial[1:], state):
+        old[frames] = new[i]
     warm[frames] = True
 
 
-def _restart_unlimited(sk, motion, contacts, config, obstacles, act, row, state, warm) -> None:
+def _restart_unlimited(sk, motion, contacts, config, obstacles, act, state, warm) -> None:
     """Unconverged frames that penetrate again, started from their solution without joint limits.
 
     Against an obstacle, the limits policy's range can hold a frame in a local minimum
@@ -671,18 +731,16 @@ def _restart_unlimited(sk, motion, contacts, config, obstacles, act, row, state,
     state, warm : as :func:`_finish_from_neighbours`
     """
     angles, error, iters, conv = state
-    todo = np.flatnonzero(act.any(axis=1) & ~conv)
+    todo = np.flatnonzero(act.active & ~conv)
     if len(todo):  # only the frames held inside an obstacle (a far target stays far)
-        stuck = motion.with_changes(angles=angles).take(todo)
-        todo = todo[active_clearance(sk, stuck, contacts, obstacles, act[todo]) < 0]
+        stuck = motion.take(todo).with_changes(angles=angles[todo])
+        todo = todo[active_clearance(sk, stuck, contacts, obstacles, act.take(todo)) < 0]
     if not len(todo):
         return
-    loose = tuple(np.array(x) for x in state)
     config = _warm_config(config)
-    _solve_set(sk, motion, contacts, replace(config, joint_limits="off"), obstacles, todo, act, row, loose)
-    trial = tuple(np.array(x) for x in state)
-    _solve_set(sk, motion, contacts, config, obstacles, todo, act, row, trial, loose[0])
-    _adopt(state, trial, todo[trial[3][todo]], warm)
+    loose = _solve_set(sk, motion, contacts, replace(config, joint_limits="off"), obstacles, todo, act)
+    trial = _solve_set(sk, motion, contacts, config, obstacles, todo, act, loose.angles)
+    _adopt(state, trial, todo[trial.converged], warm)
 
 
 #: [m] consecutive frames pose "nearly the same problem" when they have the same active
@@ -690,25 +748,27 @@ def _restart_unlimited(sk, motion, contacts, config, obstacles, act, row, state,
 SIMILAR_GOAL_M = 0.03
 
 
-def _similar_neighbours(sk, contacts, act, row, p_in) -> np.ndarray:
+def _similar_neighbours(sk, contacts, act, p_in) -> np.ndarray:
     """(T-1,) bool: frames f and f+1 have the same active contacts and every goal moves
     less than SIMILAR_GOAL_M between them.
 
     p_in : (T, J, 3) [m] the input's bone ends (goals are blended from the input)
     """
-    T = len(act)
-    near = np.all(act[:-1] == act[1:], axis=1) & act[1:].any(axis=1)
-    for c, ct in enumerate(contacts):
-        on = act[:-1, c] & act[1:, c]
-        if not on.any():
+    T = act.n_frames
+    if T < 2:
+        return np.zeros(0, bool)
+    near = act.same_contacts() & act.active[1:]
+    for ct in contacts:
+        k = np.flatnonzero(np.diff(ct.frames) == 1)  # rows k, k+1 on frames f, f+1
+        if not len(k):
             continue
-        f = np.flatnonzero(on)
+        f = ct.frames[k]
         eff = p_in[:, sk.bone(ct.effector)]
         w = ct.weights()
-        g0 = eff[f] + w[row[f, c], None] * (ct.target[row[f, c]] - eff[f])
-        g1 = eff[f + 1] + w[row[f + 1, c], None] * (ct.target[row[f + 1, c]] - eff[f + 1])
+        g0 = eff[f] + w[k, None] * (ct.target[k] - eff[f])
+        g1 = eff[f + 1] + w[k + 1, None] * (ct.target[k + 1] - eff[f + 1])
         near[f] &= np.linalg.norm(g1 - g0, axis=1) <= SIMILAR_GOAL_M
-    return near if T > 1 else np.zeros(0, bool)
+    return near
 
 
 #: rounds of :func:`_finish_from_neighbours` at most, and how far [frames] from its
@@ -717,7 +777,7 @@ FINISH_ROUNDS = 4
 FINISH_REACH = 3
 
 
-def _finish_from_neighbours(sk, motion, contacts, config, obstacles, act, row, state, warm, near) -> None:
+def _finish_from_neighbours(sk, motion, contacts, config, obstacles, act, state, warm, near) -> None:
     """Solve unconverged frames again, warm-started from a converged neighbour's solution.
 
     A frame that did not converge from its input pose (a local minimum against an
@@ -737,7 +797,7 @@ def _finish_from_neighbours(sk, motion, contacts, config, obstacles, act, row, s
     angles, error, iters, conv = state
     T = motion.n_frames
     config = _warm_config(config)
-    active = act.any(axis=1)
+    active = act.active
     stretch = np.concatenate([[0], np.cumsum(~near)])
     idx = np.arange(T)
     tried = set()
@@ -760,11 +820,9 @@ def _finish_from_neighbours(sk, motion, contacts, config, obstacles, act, row, s
         if not frames:
             return
         frames, anchors = np.array(frames), np.array(anchors)
-        seeds = np.array(motion.angles)
-        seeds[frames] = motion.angles[frames] + (angles[anchors] - motion.angles[anchors])
-        trial = tuple(np.array(x) for x in state)
-        _solve_set(sk, motion, contacts, config, obstacles, frames, act, row, trial, seeds)
-        done = frames[trial[3][frames]]
+        seeds = motion.angles[frames] + (angles[anchors] - motion.angles[anchors])
+        trial = _solve_set(sk, motion, contacts, config, obstacles, frames, act, seeds)
+        done = frames[trial.converged]
         _adopt(state, trial, done, warm)
         if not len(done):
             return  # no new anchor: the next round would try the same starts again
@@ -781,7 +839,7 @@ def _beyond(excess: np.ndarray, frames: np.ndarray, T: int) -> float:
     return float(np.maximum(excess[_span(frames, T)] - continuity.TOLERANCE_M, 0.0).sum())
 
 
-def _consistent_branches(sk, motion, contacts, config, obstacles, act, row, state, p_in, near) -> np.ndarray:
+def _consistent_branches(sk, motion, contacts, config, obstacles, act, state, steps, near) -> np.ndarray:
     """Solve again, warm-started across the jump, the frames that took another IK branch.
 
     A *jump* is a transition between two converged frames that steps more than its goals
@@ -798,7 +856,7 @@ def _consistent_branches(sk, motion, contacts, config, obstacles, act, row, stat
     different branch is no flip.
 
     state : (angles, error, iterations, converged) of the first pass, changed in place
-    p_in : (T, J, 3) [m] the input's bone ends; near : (T-1,) bool
+    steps : continuity.Steps of the motion in ``state``, kept up to date; near : (T-1,) bool
     returns : (T,) bool, the frames whose kept solution came from a warm start
     """
     angles, error, iters, conv = state
@@ -806,22 +864,20 @@ def _consistent_branches(sk, motion, contacts, config, obstacles, act, row, stat
     warm = np.zeros(T, dtype=bool)
     if T < 2:
         return warm
-    good = conv & act.any(axis=1)
+    good = conv & act.active
     if not (near & good[:-1] & good[1:]).any():
         return warm  # no two converged neighbours pose the same problem: nothing to compare
     tried = set()
     budget = int(BRANCH_BUDGET * np.count_nonzero(good))
     config = _warm_config(config)
-    ex = None  # the current motion's excess, carried from the last round's kept candidate
     for _ in range(BRANCH_ROUNDS):
-        if ex is None:
-            ex = continuity.excess_steps(sk, motion, motion.with_changes(angles=angles), contacts, p_in)
+        ex = steps.excess
         both = good[:-1] & good[1:]
-        steps = both & (ex > continuity.TOLERANCE_M)
-        jump = steps & near
+        over = both & (ex > continuity.TOLERANCE_M)
+        jump = over & near
         if not jump.any():
             break
-        label = continuity.run_labels(both & ~steps)
+        label = continuity.run_labels(both & ~over)
         size = np.bincount(label)
         redo = {}  # run label -> anchor frame (across the jump, in the longer run)
         for f in np.flatnonzero(jump):
@@ -833,91 +889,278 @@ def _consistent_branches(sk, motion, contacts, config, obstacles, act, row, stat
             redo[run] = anchor
         if not redo:
             break
-        frames, spans, seeds = [], [], np.array(motion.angles)
+        spans, anchors = [], []
         for r, a in redo.items():
             fr = np.flatnonzero(label == r)
             if len(fr) > budget:
                 continue
             budget -= len(fr)
             tried.add((int(fr[0]), int(a)))
-            seeds[fr] = motion.angles[fr] + (angles[a] - motion.angles[a])
             spans.append(fr)
+            anchors.append(np.full(len(fr), a))
         if not spans:
             break
-        frames = np.sort(np.concatenate(spans))
-        trial = tuple(np.array(x) for x in state)
-        _solve_set(sk, motion, contacts, config, obstacles, frames, act, row, trial, seeds)
-        # Keep the runs that converged and step less beyond their goals; runs judged
-        # together can lean on each other's new solutions, so check again without the
-        # ones left out until the kept set holds on its own.
-        keep = [fr for fr in spans if trial[3][fr].all()]
-        while keep:
-            cand = np.array(angles)
-            for fr in keep:
-                cand[fr] = trial[0][fr]
-            ex_new = continuity.excess_steps(sk, motion, motion.with_changes(angles=cand), contacts, p_in)
-            worse = [i for i, fr in enumerate(keep) if _beyond(ex_new, fr, T) >= _beyond(ex, fr, T)]
-            if not worse:
-                break
-            keep = [fr for i, fr in enumerate(keep) if i not in worse]
-        for fr in keep:
-            _adopt(state, trial, fr, warm)
-        if not keep:
+        frames, anchor = np.concatenate(spans), np.concatenate(anchors)
+        order = np.argsort(frames)
+        frames, anchor = frames[order], anchor[order]
+        seeds = motion.angles[frames] + (angles[anchor] - motion.angles[anchor])
+        trial = _solve_set(sk, motion, contacts, config, obstacles, frames, act, seeds)
+        if not _keep_better(steps, state, trial, spans, warm):
             break  # nothing got better this round: the jumps left are the solution's own
-        ex = ex_new  # the excess of exactly the motion now kept
     return warm
+
+
+#: rounds of the neighbour-mean starts in :func:`_smooth_steps` at most (0: no smoothing
+#: pass at all), and the frames it may solve again in all, as a fraction of the active frames
+SMOOTH_ROUNDS = 2
+SMOOTH_BUDGET = 0.5
+#: [m] the neighbour-mean rounds go on while a round cuts the clip's summed excess by more than this
+SMOOTH_GAIN_M = 0.001
+
+
+def _row_at(ct: ContactTargets, f: int) -> int:
+    """The row of contact ``ct`` on frame ``f`` (index into its arrays), -1 where inactive."""
+    r = int(np.searchsorted(ct.frames, f))
+    return r if r < len(ct.frames) and ct.frames[r] == f else -1
+
+
+def _weight_change(contacts, act, bad) -> tuple:
+    """Per transition f -> f+1 of ``bad`` ((K,) sorted unique frames), the contact whose
+    blend weight changes most (the lowest index on a tie) and its weight on f and f+1 (0
+    where inactive); from the active pairs of those frames only.
+
+    returns : c (K,) int (-1 where no weight changes), w0, w1 (K,)
+    """
+    K, C = len(bad), len(contacts)
+    c_out, w0, w1 = np.full(K, -1), np.zeros(K), np.zeros(K)
+    if not K:
+        return c_out, w0, w1
+    flat = np.concatenate([ct.weights() for ct in contacts])
+    start = np.concatenate([[0], np.cumsum([len(ct.frames) for ct in contacts])])
+    a, b = act.take(bad), act.take(bad + 1)
+    key, inv = np.unique(np.concatenate([a.frame * C + a.contact, b.frame * C + b.contact]), return_inverse=True)
+    inv = inv.ravel()
+    W0, W1 = np.zeros(len(key)), np.zeros(len(key))
+    W0[inv[:len(a.frame)]] = flat[start[a.contact] + a.row]
+    W1[inv[len(a.frame):]] = flat[start[b.contact] + b.row]
+    k, c = key // C, key % C
+    diff = np.abs(W1 - W0)
+    order = np.lexsort((c, -diff, k))  # per transition: the largest change, then the lowest index
+    first = order[np.concatenate([[True], k[order][1:] != k[order][:-1]])]
+    first = first[W1[first] != W0[first]]
+    c_out[k[first]], w0[k[first]], w1[k[first]] = c[first], W0[first], W1[first]
+    return c_out, w0, w1
+
+
+def _steps_over(steps, good) -> np.ndarray:
+    """(K,) transitions between two ``good`` frames that step beyond their goals by more than the tolerance."""
+    return np.flatnonzero(good[:-1] & good[1:] & (steps.excess > continuity.TOLERANCE_M))
+
+
+def _smooth_steps(sk, motion, contacts, config, obstacles, act, state, steps, warm, near) -> None:
+    """Solve again, from their neighbours' solutions, converged frames that still step
+    beyond their goals (by more than continuity.TOLERANCE_M).
+
+    Two kinds of start, each a frame's input pose plus offsets (output - input) of
+    neighbours, each kept only where it converges and steps less beyond the goals:
+
+    - On a blend ramp (a contact's weight falls from frame to frame), the frames from
+      the step to the ramp's end, solved one after the other, each from the previous
+      one's offsets scaled by the weight ratio: the solution leaves the window's IK branch
+      gradually instead of jumping to the branch the input pose leads to.
+    - On ramps and between frames that pose nearly the same problem (``near``, see
+      :func:`_similar_neighbours`; e.g. the swivel of a nearly straight limb turns fast
+      while the body moves under a fixed target), the two frames of the step from the
+      mean of their neighbours' offsets, even and odd frames in turn, at most
+      SMOOTH_ROUNDS rounds.
+
+    Steps between independent targets (every frame its own goal, at full weight) are
+    left alone.
+
+    state : (angles, error, iterations, converged), changed in place; steps : its
+        continuity.Steps, kept up to date; warm : (T,) bool, set where a solution is kept;
+        near : (T-1,) bool
+    """
+    angles, error, iters, conv = state
+    T = motion.n_frames
+    good = conv & act.active
+    bad = _steps_over(steps, good)
+    if not len(bad) or SMOOTH_ROUNDS <= 0:
+        return
+    config = _warm_config(config)
+    budget = int(SMOOTH_BUDGET * np.count_nonzero(good))
+    # Ramps: a chain per (contact, direction), starting at the step nearest the window.
+    changed, w0, w1 = _weight_change(contacts, act, bad)
+    chains, claimed = [], np.zeros(T, dtype=bool)
+    direction = np.where(w1 < w0, 1, -1)  # +1: the weight falls forward in time (ease-out)
+    for k in np.argsort(bad * direction, kind="stable"):  # ease-outs forward, ease-ins backward
+        f = int(bad[k])
+        c = int(changed[k])
+        if c < 0:
+            continue
+        d = int(direction[k])
+        fr = [f + 1 if d == 1 else f]
+        ct = contacts[c]
+        wc = ct.weights()
+        while 0 <= fr[-1] + d < T and _row_at(ct, fr[-1] + d) >= 0 and good[fr[-1] + d] \
+                and wc[_row_at(ct, fr[-1] + d)] < wc[_row_at(ct, fr[-1])]:
+            fr.append(fr[-1] + d)
+        if claimed[fr].any() or len(fr) > budget:
+            continue
+        budget -= len(fr)
+        claimed[fr] = True
+        chains.append((c, d, fr))
+    if chains:
+        solved = {}  # frame -> its new angles (J, 3), from the depth before
+        trials = []
+        for depth in range(max(len(fr) for _, _, fr in chains)):
+            now = sorted(((fr[depth], c, d) for c, d, fr in chains if depth < len(fr)))
+            frames = np.array([f for f, _, _ in now])
+            seeds = np.array(motion.angles[frames])
+            for k, (f, c, d) in enumerate(now):
+                a = f - d
+                wc = contacts[c].weights()
+                ratio = wc[_row_at(contacts[c], f)] / wc[_row_at(contacts[c], a)]
+                seeds[k] += ratio * (solved.get(a, angles[a]) - motion.angles[a])
+            trial = _solve_set(sk, motion, contacts, config, obstacles, frames, act, seeds)
+            solved.update(zip(frames.tolist(), trial.angles))
+            trials.append(trial)
+        _keep_better(steps, state, _Trial.merge(trials), [np.sort(fr) for _, _, fr in chains], warm)
+    # On ramps and between near frames: neighbour means, even and odd frames in turn.
+    for _ in range(SMOOTH_ROUNDS):
+        bad = _steps_over(steps, good)
+        bad = bad[near[bad] | (_weight_change(contacts, act, bad)[0] >= 0)]  # some weight changes
+        if not len(bad) or budget <= 0:
+            return
+        before = steps.beyond()
+        for parity in (0, 1):
+            cand = np.unique(np.concatenate([bad, bad + 1]))
+            cand = cand[(cand % 2 == parity) & (cand > 0) & (cand < T - 1)]
+            cand = cand[good[cand - 1] | good[cand + 1]][:budget]
+            if not len(cand):
+                continue
+            budget -= len(cand)
+            seeds = motion.angles[cand] + _neighbour_mean(good, angles, motion.angles, cand)
+            trial = _solve_set(sk, motion, contacts, config, obstacles, cand, act, seeds)
+            _keep_better(steps, state, trial, [np.array([f]) for f in cand], warm)
+        if steps.beyond() > before - SMOOTH_GAIN_M:
+            return  # the rounds have stopped paying
+
+
+def _neighbour_mean(good, angles, original, frames) -> np.ndarray:
+    """(F, J, 3) [rad] the mean of the ``good`` neighbours' offsets (``angles - original``,
+    both (T, J, 3)) of ``frames`` (each has at least one)."""
+    before, after = good[frames - 1], good[frames + 1]
+    off_b, off_a = angles[frames - 1] - original[frames - 1], angles[frames + 1] - original[frames + 1]
+    total = before[:, None, None] * off_b + after[:, None, None] * off_a
+    return total / (before.astype(float) + after)[:, None, None]
+
+
+def _keep_better(steps, state, trial: _Trial, groups, warm) -> int:
+    """Adopt the groups of frames (each (K,) sorted, frames of ``trial``) that converged
+    and step less beyond their goals (summed excess over the tolerance, :func:`_beyond`)
+    than ``state`` does. Groups judged together can lean on each other's new solutions,
+    so they are judged again without the ones left out until the kept set holds on its own.
+
+    returns : how many groups were kept
+    """
+    frames = np.sort(np.concatenate(groups))
+    ends = steps.ends_of(frames, trial.angles[trial.at(frames)])
+    T = len(steps.p_in)
+    keep = [g for g in groups if trial.converged[trial.at(g)].all()]
+    while keep:
+        kf = np.sort(np.concatenate(keep))
+        new = steps.excess_with(kf, ends[np.searchsorted(frames, kf)])
+        worse = [i for i, g in enumerate(keep) if _beyond(new, g, T) >= _beyond(steps.excess, g, T)]
+        if not worse:
+            break
+        keep = [g for i, g in enumerate(keep) if i not in worse]
+    if keep:
+        _adopt(state, trial, kf, warm)
+        steps.update(kf, ends[np.searchsorted(frames, kf)])
+    return len(keep)
 
 
 def active_clearance(sk, motion, contacts, obstacles, act=None) -> np.ndarray:
     """(T,) [m] min clearance over the chain bones of the contacts active on each frame.
 
     Frames with no active contact use every contact's chain bones.
+    act : the contacts' :class:`Activity` on ``motion``'s frames (None: built here)
     """
     T = motion.n_frames
     if act is None:
-        act, _ = activity(contacts, T)
-    chains = [sk.chain(c.start, c.effector) for c in contacts]
-    bones = np.array(sorted({b for ch in chains for b in ch}), dtype=np.int64)
+        act = activity(contacts, T)
+    chains = [set(sk.chain(c.start, c.effector)) for c in contacts]
+    bones = np.array(sorted(set().union(*chains)), dtype=np.int64)
     per_bone = tasks.bone_clearances(sk, motion, bones, obstacles)  # (T, K)
-    member = np.array([[b in set(ch) for b in bones] for ch in chains], dtype=bool)  # (C, K)
-    use = (act.astype(np.int64) @ member.astype(np.int64)) > 0  # (T, K)
-    use[~act.any(axis=1)] = True
+    member = np.array([[b in ch for b in bones.tolist()] for ch in chains], dtype=bool).reshape(len(chains), -1)
+    use = act.member_any(member)  # (T, K)
+    use[~act.active] = True
     return np.where(use, per_bone, np.inf).min(axis=1) if len(bones) else np.full(T, np.inf)
+
+
+def _pair_errors(sk: Skeleton, original: Motion, final: Motion, contacts, chunk: int) -> tuple:
+    """(Activity, (N,) [m]): every active pair's distance of its effector in ``final`` from
+    its blended goal (blended from the effector in ``original``, see :func:`goals`); one
+    FK of each motion per ``chunk`` frames that have pairs."""
+    T = final.n_frames
+    act = activity(contacts, T)
+    err = np.zeros(len(act.frame))
+    if not contacts:
+        return act, err
+    mpu = sk.metres_per_unit
+    eff, slot = np.unique([sk.bone(c.effector) for c in contacts], return_inverse=True)
+    slot = slot.ravel()
+    start = np.concatenate([[0], np.cumsum([len(c.frames) for c in contacts])])
+    target = np.concatenate([c.target for c in contacts])
+    weight = np.concatenate([c.weights() for c in contacts])
+    for a in range(0, T, chunk):
+        b = min(T, a + chunk)
+        lo, hi = act.offsets[a], act.offsets[b]
+        if lo == hi:
+            continue
+        sl = slice(a, b)
+        a_in = forward_kinematics(sk, original.root[sl], original.angles[sl]).end[:, eff] * mpu
+        a_out = forward_kinematics(sk, final.root[sl], final.angles[sl]).end[:, eff] * mpu
+        f, k = act.frame[lo:hi] - a, slot[act.contact[lo:hi]]
+        e = start[act.contact[lo:hi]] + act.row[lo:hi]
+        p = a_in[f, k]
+        g = p + weight[e, None] * (target[e] - p)
+        err[lo:hi] = np.linalg.norm(a_out[f, k] - g, axis=1)
+    return act, err
 
 
 def contact_errors(sk: Skeleton, original: Motion, final: Motion, contacts, chunk: int = 4096) -> np.ndarray:
     """(T,) [m] max distance of each active effector from its blended goal (0 where free):
-    the largest entry of each frame of :func:`contact_error_table`."""
-    table = contact_error_table(sk, original, final, contacts, chunk)
-    return table.max(axis=1) if table.shape[1] else np.zeros(final.n_frames)
+    per frame the largest of :func:`per_contact_errors`."""
+    act, err = _pair_errors(sk, original, final, contacts, chunk)
+    out = np.zeros(final.n_frames)
+    np.maximum.at(out, act.frame, err)
+    return out
 
 
-def contact_error_table(sk: Skeleton, original: Motion, final: Motion, contacts, chunk: int = 4096) -> np.ndarray:
-    """(T, C) [m] distance of each contact's effector in ``final`` from its blended goal.
+def per_contact_errors(sk: Skeleton, original: Motion, final: Motion, contacts, chunk: int = 4096) -> list:
+    """[(K_c,) [m] per contact]: the distance of each contact's effector in ``final`` from its
+    blended goal on each of the contact's ``frames`` (aligned with them).
 
     The goal is blended from the effector's position in ``original`` (see :func:`goals`).
-    An entry is 0 where its contact is inactive (``activity``); one FK of each motion
-    per ``chunk`` frames serves every contact.
+    Stored per contact (O(T + N) for N active pairs), not as a (T, C) table: every foot
+    plant is a contact of its own.
     """
-    T = final.n_frames
-    act, row = activity(contacts, T)
-    out = np.zeros((T, len(contacts)))
-    if not contacts:
-        return out
-    mpu = sk.metres_per_unit
-    eff = np.array([sk.bone(c.effector) for c in contacts])
-    for a in range(0, T, chunk):
-        sl = slice(a, min(T, a + chunk))
-        a_in = forward_kinematics(sk, original.root[sl], original.angles[sl]).end[:, eff] * mpu
-        a_out = forward_kinematics(sk, final.root[sl], final.angles[sl]).end[:, eff] * mpu
-        for c, ct in enumerate(contacts):
-            on = np.flatnonzero(act[sl, c])
-            if not len(on):
-                continue
-            r = row[sl][on, c]
-            g = a_in[on, c] + ct.weights()[r, None] * (ct.target[r] - a_in[on, c])
-            out[a + on, c] = np.linalg.norm(a_out[on, c] - g, axis=1)
-    return out
+    act, err = _pair_errors(sk, original, final, contacts, chunk)
+    order = np.argsort(act.contact, kind="stable")  # per contact, in frame (= row) order
+    return np.split(err[order], np.cumsum([len(c.frames) for c in contacts])[:-1]) if contacts else []
+
+
+def contact_error_parts(sk: Skeleton, original: Motion, final: Motion, contacts, chunk: int = 4096) -> tuple:
+    """(:func:`contact_errors`, :func:`per_contact_errors`) of ``final`` from one pass (one
+    FK of each motion): ((T,) [m] per frame, [(K_c,) [m] per contact])."""
+    act, err = _pair_errors(sk, original, final, contacts, chunk)
+    per_frame = np.zeros(final.n_frames)
+    np.maximum.at(per_frame, act.frame, err)
+    order = np.argsort(act.contact, kind="stable")
+    per_contact = np.split(err[order], np.cumsum([len(c.frames) for c in contacts])[:-1]) if contacts else []
+    return per_frame, per_contact
 
 
 def jitter(original: Motion, final: Motion, active: np.ndarray, contacts, sk: Skeleton) -> dict:

@@ -2,7 +2,8 @@
 
 One entry holds exactly one shape key: ``mesh`` (a file trimesh loads, relative paths
 against the pipeline's folder) or ``sphere``/``box``/``capsule``/``plane`` (inline
-tables), plus ``threshold`` [m], ``repulsion``, ``name``; meshes also take
+tables), plus ``threshold`` [m], ``repulsion``, ``name`` and ``clips`` (the clips it is
+in, as for contacts: names or fnmatch patterns, default every clip); meshes also take
 ``translate`` [m], ``rotate`` (degrees, XYZ order: first x, then y, then z) and
 ``scale``, and ``engine``. See docs/contacts-obstacles.md.
 """
@@ -14,14 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..clips import applies_to, clip_patterns
+from ..errors import ConfigError, ParseError
 from ..rotations import euler_matrix
 from .base import DEFAULT_THRESHOLD_M, REPULSIONS, Obstacle
 from .mesh import ENGINES, load_mesh
 from .primitives import Box, Capsule, Plane, Sphere
 
 SHAPES = ("mesh", "sphere", "box", "capsule", "plane")
-COMMON_KEYS = ("threshold", "repulsion", "name")
+COMMON_KEYS = ("threshold", "repulsion", "name", "clips")
 MESH_KEYS = ("translate", "rotate", "scale", "engine")
 SHAPE_KEYS = {
     "sphere": {"center": "vec", "radius": "pos"},
@@ -85,6 +87,7 @@ def obstacle_from_config(table: dict, base_dir: Path, index: int) -> Obstacle:
     name = table.get("name")
     if name is not None and (not isinstance(name, str) or not name):
         raise ConfigError(f"{key}.name", f"must be a non-empty string, got {name!r}", value=name)
+    clip_patterns(f"{key}.clips", table.get("clips"))  # checked here; obstacle_applies reads it
     if shape == "mesh":
         return _mesh(key, table, Path(base_dir), name, common)
     spec = table[shape]
@@ -145,9 +148,8 @@ def _mesh(key: str, table: dict, base_dir: Path, name, common):
     try:
         return _load_cached(str(path.resolve()), path.stat().st_mtime_ns, tuple(translate), tuple(rotate),
                             tuple(scale), name or path.stem, common["threshold"], common["repulsion"], engine)
-    except (ValueError, OSError, KeyError, IndexError) as err:
-        # trimesh raises plain exceptions for unreadable or unsupported files
-        raise ConfigError(mkey, f"cannot load {path.name}: {err}", value=value) from err
+    except (ParseError, ValueError) as err:  # load_mesh words every failure of the file as a ParseError
+        raise ConfigError(mkey, f"cannot load {path.name}: {getattr(err, 'message', err)}", value=value) from None
 
 
 @lru_cache(maxsize=32)
@@ -158,8 +160,17 @@ def _load_cached(path, mtime_ns, translate, rotate, scale, name, threshold, repu
                      threshold=threshold, repulsion=repulsion, engine=engine)
 
 
-def obstacles_from_config(tables, base_dir: Path) -> list[Obstacle]:
-    """Every ``[[obstacles]]`` entry (a list of tables) -> Obstacles, validated in order."""
+def obstacle_applies(table: dict, clip: str) -> bool:
+    """Whether a validated ``[[obstacles]]`` entry is in the clip named ``clip`` (its
+    ``clips`` patterns, fnmatch on the clip's base name; no ``clips``: every clip; an
+    empty ``clip``: every entry)."""
+    return applies_to(table.get("clips"), clip)
+
+
+def obstacles_from_config(tables, base_dir: Path, clip: str = "") -> list[Obstacle]:
+    """Every ``[[obstacles]]`` entry (a list of tables) -> Obstacles, validated in order;
+    given ``clip``, only the entries whose ``clips`` take it (every entry is still validated)."""
     if not isinstance(tables, (list, tuple)):
         raise ConfigError("obstacles", "must be an array of tables ([[obstacles]])", value=tables)
-    return [obstacle_from_config(t, base_dir, i) for i, t in enumerate(tables)]
+    built = [obstacle_from_config(t, base_dir, i) for i, t in enumerate(tables)]
+    return [o for o, t in zip(built, tables) if obstacle_applies(t, clip)]

@@ -36,9 +36,21 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import ParseError
+from ..ranges import MAX_VALUE
 from .base import DEFAULT_THRESHOLD_M, Obstacle
 
 ENGINES = ("auto", "igl", "numpy", "trimesh")
+#: Limits per mesh (docs/contacts-obstacles.md "Limits of a mesh"): beyond them a mesh is refused
+#: with a one-line error before any search index is built (an index over 5 M triangles
+#: took over 10 minutes and 4 GB)
+MAX_FACES = 2_000_000
+#: bytes of a mesh file, and of the members of a zip archive unpacked
+MAX_FILE_BYTES = 1 << 30
+#: [m] |x| of a vertex, in the file and once placed in the world (retarget.ranges)
+MAX_COORD_M = MAX_VALUE
+#: characters of a loader's own message quoted in an error
+QUOTE_CHARS = 80
 FIRST_K = 16  # candidates fetched per point before widening the search
 _REGION_FACE, _A, _B, _C, _AB, _AC, _BC = range(7)
 
@@ -193,6 +205,11 @@ class Mesh(Obstacle):
             raise ValueError(f"mesh {self.name!r}: vertices must be (V, 3) finite floats, got {V.shape}")
         if F.ndim != 2 or F.shape[1] != 3 or (F.size and (F.min() < 0 or F.max() >= len(V))):
             raise ValueError(f"mesh {self.name!r}: faces must be (F, 3) indices into the {len(V)} vertices")
+        if len(F) > MAX_FACES:
+            raise ValueError(f"mesh {self.name!r}: {len(F):,} triangles, at most {MAX_FACES:,} per mesh")
+        if len(V) and np.abs(V).max() > MAX_COORD_M:
+            raise ValueError(f"mesh {self.name!r}: a vertex lies {float(np.abs(V).max())!r} m from the origin on "
+                             f"an axis: at most {MAX_COORD_M:,.0f} m")
         tri = V[F]
         area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         size = float(np.ptp(V, axis=0).max()) if len(V) else 0.0
@@ -302,23 +319,101 @@ def load_mesh(path, *, translate=(0.0, 0.0, 0.0), rotation=None, scale=1.0, name
     The file is in metres; each vertex becomes ``rotation @ (scale * v) + translate``
     (scale first, then rotation (3, 3), then translation [m]). ``scale`` is a float or
     (3,) of positive factors. Scenes (GLB) are flattened into one mesh.
-    Raises FileNotFoundError or ValueError (the config layer turns them into ConfigError).
+
+    This is the one place a mesh file is read: every failure (a missing or unreadable
+    file, a format trimesh does not know, whatever its readers raise on a corrupt file,
+    a mesh beyond :data:`MAX_FACES`, :data:`MAX_FILE_BYTES` or :data:`MAX_COORD_M`) is a
+    one-line :class:`~retarget.errors.ParseError` naming the file (the config layer
+    turns it into a ConfigError naming the key).
     """
+    path = Path(path)
+    try:
+        _precheck(path)
+    except OSError as err:
+        raise ParseError(path, None, f"cannot read: {err.strerror or err}") from None
     import trimesh
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no such file: {path}")
-    loaded = trimesh.load(str(path), force="mesh")
+    try:
+        loaded = trimesh.load(str(path), force="mesh")
+    except OSError as err:  # the file could not be read (permissions, I/O), whatever its content
+        raise ParseError(path, None, f"cannot read: {err.strerror or _reason(err)}") from None
+    except Exception as err:  # noqa: BLE001 -- trimesh's readers raise any type on a bad file; the file is the cause
+        reason = _reason(err).replace(str(path), path.name)  # some readers name the file: no absolute path
+        raise ParseError(path, None, f"not a mesh trimesh can read ({reason})") from err
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise ValueError(f"{path.name}: holds no triangle mesh")
+        raise ParseError(path, None, "holds no triangle mesh")
+    if len(loaded.faces) > MAX_FACES:  # before the vertex transform, the Mesh and its index
+        raise ParseError(path, None, f"{len(loaded.faces):,} triangles: at most {MAX_FACES:,} per mesh")
     s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,))
     if not np.all(np.isfinite(s) & (s > 0)):
         raise ValueError(f"scale must be > 0, got {scale!r}")
     R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
-    V = (np.asarray(loaded.vertices, dtype=np.float64) * s) @ R.T + np.asarray(translate, dtype=np.float64)
-    return Mesh(V, np.asarray(loaded.faces), name=name or path.stem, threshold=threshold,
-                repulsion=repulsion, source=str(path), engine=engine)
+    V = np.asarray(loaded.vertices, dtype=np.float64)
+    if not np.isfinite(V).all() or (V.size and np.abs(V).max() > MAX_COORD_M):
+        raise ParseError(path, None, f"vertex coordinates must be finite and at most {MAX_COORD_M:,.0f} in magnitude")
+    V = (V * s) @ R.T + np.asarray(translate, dtype=np.float64)
+    try:
+        return Mesh(V, np.asarray(loaded.faces), name=name or path.stem, threshold=threshold,
+                    repulsion=repulsion, source=str(path), engine=engine)
+    except ValueError as err:
+        raise ParseError(path, None, str(err)) from None
+
+
+def _precheck(path: Path) -> None:
+    """What can be told before trimesh reads the file: it exists, its format is known,
+    its size (and a zip's unpacked members') is within MAX_FILE_BYTES, and a binary
+    STL's header does not declare more than MAX_FACES triangles. Raises ParseError."""
+    if not path.is_file():
+        raise ParseError(path, None, "no such file" if not path.exists() else "not a file")
+    import trimesh
+
+    formats = sorted(trimesh.available_formats())
+    kind = next((f for f in sorted(formats, key=len, reverse=True) if path.name.lower().endswith("." + f)), None)
+    if kind is None:
+        what = f"unknown mesh format {_cut(path.suffix)!r}" if path.suffix else "no file extension"
+        raise ParseError(path, None, f"{what}: the format is told by the extension; formats: {', '.join(formats)}")
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise ParseError(path, None, f"{size:,} bytes: a mesh file may hold at most {MAX_FILE_BYTES:,}")
+    if kind == "stl":
+        with open(path, "rb") as f:
+            _stl_header(f.read(84), path, size)
+    elif kind == "zip":
+        import zipfile
+
+        try:
+            with zipfile.ZipFile(path) as zf:
+                members = [m for m in zf.infolist() if not m.is_dir()]
+                unpacked = sum(m.file_size for m in members)
+                if unpacked > MAX_FILE_BYTES:
+                    raise ParseError(path, None, f"unpacks to {unpacked:,} bytes: at most {MAX_FILE_BYTES:,}")
+                for m in members:
+                    if m.filename.lower().endswith(".stl"):
+                        with zf.open(m) as f:
+                            _stl_header(f.read(84), path, m.file_size, f" ({_cut(m.filename)})")
+        except zipfile.BadZipFile as err:
+            raise ParseError(path, None, f"not a zip archive ({_reason(err)})") from None
+
+
+def _stl_header(head: bytes, path: Path, size: int, member: str = "") -> None:
+    """Refuse a binary STL whose header declares more than MAX_FACES triangles (ASCII
+    STL, which starts with ``solid`` and is not the binary size, is left to the reader)."""
+    if len(head) < 84:
+        return
+    n = int.from_bytes(head[80:84], "little")
+    binary = size == 84 + 50 * n or not head.lstrip().lower().startswith(b"solid")
+    if binary and n > MAX_FACES:
+        raise ParseError(path, None, f"binary STL{member} declares {n:,} triangles: at most {MAX_FACES:,} per mesh")
+
+
+def _cut(text: str) -> str:
+    return text if len(text) <= QUOTE_CHARS else text[:QUOTE_CHARS] + "..."
+
+
+def _reason(err: BaseException) -> str:
+    """A loader's exception as a short line: its type and the start of its message."""
+    text = " ".join(str(err).split())
+    return f"{type(err).__name__}: {_cut(text)}" if text else type(err).__name__
 
 
 def from_trimesh(mesh, **kw) -> Mesh:

@@ -60,6 +60,20 @@ class Sphere(Obstacle):
         r = np.linalg.norm(d, axis=1)
         return r - self.radius, unit(d)
 
+    def segment_distance(self, a, b):
+        """Exact clearance of segments a-b ((N, 3) each [m]): the closest point of each
+        segment to the centre (the projection, clipped to the segment).
+
+        returns : dist (N,) [m], normal (N, 3), fraction (N,) in [0, 1] along a -> b
+        """
+        ab = b - a
+        L2 = np.einsum("ij,ij->i", ab, ab)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(L2 > 0, np.einsum("ij,ij->i", self.center - a, ab) / L2, 0.0)
+        t = np.clip(t, 0.0, 1.0)
+        d, n = self._distance(a + t[:, None] * ab)
+        return d, n, t
+
     def bounds(self):
         return np.stack([self.center - self.radius, self.center + self.radius])
 
@@ -190,6 +204,17 @@ class Plane(Obstacle):
     def _distance(self, points):
         d = (points - self.point) @ self.normal
         return d, np.broadcast_to(self.normal, points.shape).copy()
+
+    def segment_distance(self, a, b):
+        """Exact clearance of segments a-b ((N, 3) each [m]): the distance is linear along
+        a segment, so its smaller end.
+
+        returns : dist (N,) [m], normal (N, 3), fraction (N,) in {0, 1} along a -> b
+        """
+        da, _ = self._distance(a)
+        db, n = self._distance(b)
+        t = (db < da).astype(np.float64)
+        return np.minimum(da, db), n, t
 
     def bounds(self):
         # A half-space is bounded only along an axis-aligned normal.

@@ -1,7 +1,9 @@
 """Clearance of whole bone segments (not only joints) against obstacles.
 
 Each bone is a capsule of radius ``radius`` around its segment start-end. Its
-clearance is ``min over the segment of dist(point) - radius``, found by sampling
+clearance is ``min over the segment of dist(point) - radius``. Obstacles with an exact
+segment distance (``segment_distance``: Sphere, Plane) give it in closed form; for the
+others (Box, Capsule, Mesh) it is found by sampling
 ``samples`` evenly spaced points (ends included, default 8), then refining around the
 best sample: one parabola step through it and its two neighbours, then
 ``refine_steps`` golden-section evaluations (default 10) of the bracket
@@ -84,6 +86,37 @@ def bone_clearance(starts, ends, obstacles: Sequence[Obstacle], radius: float = 
         return out
     a, b = starts[:, idx], ends[:, idx]  # (T, B, 3)
     B = len(idx)
+    exact = [k for k, ob in enumerate(obstacles) if hasattr(ob, "segment_distance")]
+    sampled = [k for k in range(len(obstacles)) if k not in exact]
+    best_d = np.full((T, B), np.inf)
+    best_n = np.zeros((T, B, 3))
+    best_w = np.full((T, B), -1, np.int64)
+    ui = np.zeros((T, B))
+    if sampled:
+        best_d, best_n, best_w, ui = _sampled(a, b, [obstacles[k] for k in sampled], samples, cutoff, refine_steps)
+        best_w = np.where(best_w >= 0, np.asarray(sampled)[np.maximum(best_w, 0)], -1)
+    for k in exact:
+        d, n, t = obstacles[k].segment_distance(a.reshape(-1, 3), b.reshape(-1, 3))
+        gain = d.reshape(T, B) < best_d
+        best_d[gain] = d.reshape(T, B)[gain]
+        best_n[gain] = n.reshape(T, B, 3)[gain]
+        best_w[gain] = k
+        ui[gain] = t.reshape(T, B)[gain]
+    out.clearance[:, idx] = best_d - radius
+    out.point[:, idx] = a + ui[..., None] * (b - a)
+    out.normal[:, idx] = best_n
+    out.fraction[:, idx] = ui
+    out.obstacle[:, idx] = best_w
+    return out
+
+
+def _sampled(a, b, obstacles, samples, cutoff, refine_steps):
+    """Sampled and refined minimum over ``obstacles`` along segments a-b ((T, B, 3) [m]).
+
+    returns : dist (T, B) [m] (axis distance, the bone radius not subtracted),
+        normal (T, B, 3), which (T, B) index into ``obstacles``, fraction (T, B)
+    """
+    T, B, _ = a.shape
     u = np.linspace(0.0, 1.0, samples)
     h = u[1]
     P = a[:, :, None] + u[None, None, :, None] * (b - a)[:, :, None]  # (T, B, S, 3)
@@ -152,12 +185,7 @@ def bone_clearance(starts, ends, obstacles: Sequence[Obstacle], radius: float = 
             fn = consider(xn)
             x1, x2 = np.where(left, xn, x2), np.where(left, x1, xn)
             f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
-    out.clearance[:, idx] = best_d - radius
-    out.point[:, idx] = a + ui[..., None] * (b - a)
-    out.normal[:, idx] = best_n
-    out.fraction[:, idx] = ui
-    out.obstacle[:, idx] = best_w
-    return out
+    return best_d, best_n, best_w, ui
 
 
 def motion_bone_clearance(sk, motion, obstacles: Sequence[Obstacle], **kw) -> BoneClearance:

@@ -24,6 +24,8 @@ from .. import obstacles as obstacles_mod
 from .. import transfer as transfer_mod
 from ..errors import ConfigError, RetargetError
 from ..ik.config import SolverConfig
+from ..render.preview import MAX_SIZE_PX, MIN_SIZE_PX
+from ..ranges import FPS_RANGE, MAX_VALUE, METRES_PER_UNIT_RANGE
 from ..stability import StabilityConfig
 
 SECTIONS = ("input", "solver", "stability", "contacts", "feet", "obstacles", "retarget", "render", "output")
@@ -56,11 +58,17 @@ class InputConfig:
     def __post_init__(self):
         if not (math.isfinite(self.fps) and self.fps > 0):
             raise ConfigError("input.fps", f"must be a number > 0, got {self.fps!r}", value=self.fps)
+        if not FPS_RANGE[0] <= self.fps <= FPS_RANGE[1]:
+            raise ConfigError("input.fps", f"must be {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} [frames/s], "
+                              f"got {self.fps!r}", value=self.fps)
+        lo, hi = METRES_PER_UNIT_RANGE
         for key in ("metres_per_unit", "bvh_metres_per_unit"):
             m = getattr(self, key)
             if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m)
                                   or m <= 0):
                 raise ConfigError(f"input.{key}", f"must be a number > 0, got {m!r}", value=m)
+            if m is not None and not lo <= m <= hi:  # outside it, FK in metres could overflow
+                raise ConfigError(f"input.{key}", f"must be {lo:g} to {hi:g} [m per file unit], got {m!r}", value=m)
 
 
 @dataclass(frozen=True)
@@ -87,7 +95,7 @@ class RenderConfig:
 
     enabled : write previews (off when the table is absent)
     every : render every Nth frame
-    size : (width, height) [pixels]
+    size : (width, height) [pixels], each MIN_SIZE_PX..MAX_SIZE_PX (the CLI's ``--size`` range)
     video : also write preview.mp4
     """
 
@@ -99,9 +107,10 @@ class RenderConfig:
     def __post_init__(self):
         if self.every < 1:
             raise ConfigError("render.every", f"must be an integer >= 1, got {self.every!r}", value=self.every)
-        if len(self.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 16 for v in self.size):
-            raise ConfigError("render.size", f"must be [width, height], integers >= 16, got {list(self.size)!r}",
-                              value=self.size)
+        if len(self.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int)
+                                      or not MIN_SIZE_PX <= v <= MAX_SIZE_PX for v in self.size):
+            raise ConfigError("render.size", f"must be [width, height], integers {MIN_SIZE_PX}..{MAX_SIZE_PX}, "
+                              f"got {list(self.size)!r}", value=self.size)
 
 
 @dataclass(frozen=True)
@@ -173,6 +182,23 @@ def _coerce(key: str, value, default, path):
                 _coerce(key, v, proto, path)
         return tuple(value)
     return value
+
+
+def check_numbers(data, path, key: str = "") -> None:
+    """Raise ConfigError at the first number of parsed TOML ``data`` that is not finite or
+    is larger than :data:`MAX_VALUE` in magnitude, naming its key (``contacts[0].target``)."""
+    if isinstance(data, dict):
+        for k, v in data.items():
+            check_numbers(v, path, f"{key}.{k}" if key else str(k))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            check_numbers(v, path, key if not isinstance(v, dict) else f"{key}[{i}]")
+    elif isinstance(data, (int, float)) and not isinstance(data, bool):
+        if not math.isfinite(data):
+            raise ConfigError(key, f"must be a finite number, got {data!r}", value=data, path=path)
+        if abs(data) > MAX_VALUE:
+            raise ConfigError(key, f"{data!r} is out of range: no number in a pipeline file may exceed "
+                              f"{MAX_VALUE:,.0f} in magnitude", value=data, path=path)
 
 
 def _valid_keys(cls) -> list[str]:
@@ -309,6 +335,9 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
         except ConfigError as e:
             raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
 
+    # every number of every section, after each key's own range (the more telling error)
+    # and before any mesh or target file is loaded with them
+    check_numbers(data, path)
     cfg = PipelineConfig(
         path=str(path) if path else "", base_dir=str(base), input=input_cfg, solver=solver,
         stability=stability, render=render, contacts=tuple(contacts), obstacles=tuple(obstacles),
@@ -325,17 +354,49 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
     return cfg
 
 
+# The obstacles of the last job this process built (or was handed): validation, every
+# clip's targets stage and the pool's workers share one set (obstacles_key -> tuple).
+_obstacles_built: dict = {}
+
+
+def obstacles_key(cfg: PipelineConfig) -> tuple:
+    """What the job's obstacles depend on: the tables, where relative paths lead, and each
+    mesh file's size and modification time (an edited mesh is loaded again)."""
+    files = []
+    for t in cfg.obstacles:
+        if isinstance(t, dict) and isinstance(t.get("mesh"), str):
+            path = Path(cfg.base_dir) / t["mesh"]
+            try:
+                st = path.stat()
+                files.append((str(path), st.st_size, st.st_mtime_ns))
+            except OSError:
+                files.append((str(path), None, None))  # the build says what is wrong with it
+    return (cfg.path, repr(cfg.obstacles), cfg.base_dir, tuple(files))
+
+
 def build_obstacles(cfg: PipelineConfig) -> tuple:
-    """The ``[[obstacles]]`` entries as Obstacle objects (metres, world)."""
+    """The ``[[obstacles]]`` entries as Obstacle objects (metres, world), built once per
+    process and job (:data:`_obstacles_built`)."""
     if not cfg.obstacles:
         return ()
+    key = obstacles_key(cfg)
+    if key in _obstacles_built:
+        return _obstacles_built[key]
     out = []
     for i, t in enumerate(cfg.obstacle_tables()):
         try:
             out.append(obstacles_mod.obstacle_from_config(t, Path(cfg.base_dir), i))
         except ConfigError as e:
             raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
-    return tuple(out)
+    preload_obstacles(cfg, tuple(out))
+    return _obstacles_built[key]
+
+
+def preload_obstacles(cfg: PipelineConfig, built: tuple) -> None:
+    """Make ``built`` this process's obstacles of ``cfg`` (a pool worker is handed the
+    parent's: vertex and face arrays, so it never imports trimesh or reads the files)."""
+    _obstacles_built.clear()
+    _obstacles_built[obstacles_key(cfg)] = tuple(built)
 
 
 # ------------------------------------------------------------------- skeleton checks

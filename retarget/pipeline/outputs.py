@@ -4,7 +4,8 @@ Every file goes through :func:`retarget.acclaim.atomic_write_bytes` (temp file, 
 rename), so a reader -- or a resumed job -- sees a whole file or none. A clip's marker
 ``OUT/<clip>/.done.json`` is written last; it holds the sha256 of the input AMC, the ASF
 and the resolved configuration, the list of files the clip wrote and the clip's summary
-record. A clip is complete when its marker matches and every listed file exists.
+record. A clip is complete when its marker matches and every listed file is there with
+the size and sha256 the marker holds.
 """
 
 from __future__ import annotations
@@ -17,12 +18,15 @@ import os
 import re
 from pathlib import Path
 
+from .. import clips as clips_mod
 from ..acclaim import atomic_write_bytes
 from ..errors import ConfigError
 from .config import PATH_KEYS, PipelineConfig, file_sha256
 
 MARKER = ".done.json"
-MARKER_VERSION = 2  # 2: summaries carry the verdict (ok | review, warnings); older markers are redone
+# 2: summaries carry the verdict (ok | review, warnings); 3: every output's size and sha256,
+# and a configuration digest of only what applies to the clip. Older markers are redone.
+MARKER_VERSION = 3
 RESERVED = {"summary.json", "index.html"}
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
@@ -37,11 +41,18 @@ def safe_name(stem: str) -> str:
 
 
 def inside(root: Path, path: Path) -> Path:
-    """``path`` resolved, after checking it stays inside ``root`` (symlinks followed)."""
+    """``path`` resolved, after checking it stays inside ``root`` (symlinks followed) and is
+    not a symlink to a file (a write would land wherever that points)."""
     root_r = Path(root).resolve()
-    p = Path(path).resolve()
+    path = Path(path)
+    p = path.resolve()
     if p != root_r and root_r not in p.parents:
-        raise ConfigError("--out", f"refusing to write {p}: it is outside the output folder {root_r}")
+        via = f" through a symbolic link, to {p}" if p != path.absolute() else ""
+        raise ConfigError("--out", f"refusing to write {path}{via}: it is outside the output folder {root_r}; "
+                                   f"remove the link or point it inside")
+    if path.is_symlink() and not p.is_dir():
+        raise ConfigError("--out", f"refusing to write {path}: it is a symbolic link (to {os.readlink(path)}), "
+                                   f"and outputs are never written through links to files; remove it")
     return p
 
 
@@ -73,8 +84,49 @@ def report_bytes(report: dict) -> bytes:
     """report.json text: indented, but one line per frame (long clips stay readable)."""
     head = {k: v for k, v in report.items() if k != "frames"}
     text = json.dumps(_jsonable(head), indent=1, allow_nan=False)
-    rows = ",\n  ".join(json.dumps(_jsonable(f), allow_nan=False) for f in report.get("frames", []))
-    return (text[:-2] + ',\n "frames": [\n  ' + rows + "\n ]\n}\n").encode("utf-8")
+    frames = report.get("frames", [])
+    rows = _frame_rows(frames)
+    if rows is None:
+        rows = [json.dumps(_jsonable(f), allow_nan=False) for f in frames]
+    return (text[:-2] + ',\n "frames": [\n  ' + ",\n  ".join(rows) + "\n ]\n}\n").encode("utf-8")
+
+
+_JSON_WORDS = {None: "null", True: "true", False: "false"}
+
+
+def _json_column(values: list) -> list | None:
+    """Each value's text as ``json.dumps(_jsonable(v))`` writes it, for a column of one
+    simple kind (ints, floats and None, strings, bools and None); None for anything else."""
+    kinds = set(map(type, values))
+    if kinds <= {int}:
+        return list(map(int.__repr__, values))
+    if kinds <= {float, int, type(None)} and int not in kinds:
+        return [repr(v) if v is not None and math.isfinite(v) else "null" for v in values]
+    if kinds <= {str}:
+        memo = {v: json.dumps(v) for v in set(values)}  # the reasons repeat over a stretch of frames
+        return list(map(memo.__getitem__, values))
+    if kinds <= {bool, type(None)}:
+        return list(map(_JSON_WORDS.__getitem__, values))
+    return None
+
+
+def _frame_rows(frames: list) -> list | None:
+    """The per-frame lines of report.json column by column (a clip's rows share their keys
+    and each column one kind of value): the same text as ``json.dumps`` of each row, without
+    a Python call per value. None when the rows are not so regular (encoded row by row)."""
+    if not frames or set(map(type, frames)) != {dict}:
+        return None if frames else []
+    keys = tuple(frames[0])
+    if set(map(tuple, frames)) != {keys} or not all(isinstance(k, str) for k in keys):
+        return None
+    columns = []
+    for k in keys:
+        col = _json_column([f[k] for f in frames])
+        if col is None:
+            return None
+        columns.append(col)
+    template = "{" + ", ".join(json.dumps(k).replace("%", "%%") + ": %s" for k in keys) + "}"
+    return [template % row for row in zip(*columns)]
 
 
 # ------------------------------------------------------------------- TOML
@@ -151,12 +203,17 @@ def _record(rec) -> dict:
     return {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec) if f.init}
 
 
-def resolved_dict(cfg: PipelineConfig, amc: str, asf: str, relative_to: Path | None = None) -> dict:
+def resolved_dict(cfg: PipelineConfig, amc: str, asf: str, relative_to: Path | None = None,
+                  clip: str | None = None) -> dict:
     """The configuration one clip ran with, every default filled in.
 
     Paths are absolute or, given ``relative_to`` (the folder the written pipeline.toml
     sits in), relative to it whenever the two share a folder below the filesystem root,
-    so that the file can be run again from there.
+    so that the file can be run again from there. Given ``clip`` (its folder name), only
+    what acts on that clip: the contacts and obstacles that apply to it (:func:`applies`;
+    without their ``clips`` patterns, which did their work) and, with rendering off,
+    ``[render]`` as ``enabled = false`` alone. So a clip's pipeline.toml, like its resume
+    digest (:func:`config_sha256`), changes only when something that acts on it does.
     """
     def p(x):
         if x is None or relative_to is None:
@@ -170,7 +227,9 @@ def resolved_dict(cfg: PipelineConfig, amc: str, asf: str, relative_to: Path | N
     for section in ("contacts", "obstacles"):
         tables = []
         for t in getattr(cfg, section):
-            t = dict(t)
+            if clip is not None and not applies(t, clip):
+                continue
+            t = {k: v for k, v in t.items() if clip is None or k != "clips"}
             for k in PATH_KEYS[section]:
                 if isinstance(t.get(k), str):
                     t[k] = p(t[k])
@@ -185,44 +244,77 @@ def resolved_dict(cfg: PipelineConfig, amc: str, asf: str, relative_to: Path | N
             if k in r:
                 r[k] = p(str(r[k]))
         out["retarget"] = r
-    out["render"] = _record(cfg.render)
+    out["render"] = _record(cfg.render) if cfg.render.enabled or clip is None else {"enabled": False}
     out["output"] = _record(cfg.output)
     return out
 
 
-def referenced_files(cfg: PipelineConfig) -> list[str]:
-    """Files besides the clip and its ASF whose content changes a clip's result."""
+def applies(table: dict, clip: str | None) -> bool:
+    """Whether a ``[[contacts]]`` or ``[[obstacles]]`` table acts on the clip named
+    ``clip``, as the stages decide it (:func:`retarget.clips.applies_to` of its ``clips``
+    patterns). ``clip=None``: every table applies."""
+    return clip is None or clips_mod.applies_to(table.get("clips"), clip)
+
+
+def referenced_files(cfg: PipelineConfig, clip: str | None = None) -> list[str]:
+    """Files besides the clip and its ASF whose content changes a clip's result (of the
+    tables that apply to ``clip``; None: of every table)."""
     files = []
     for section in ("contacts", "obstacles"):
         for t in getattr(cfg, section):
-            files += [t[k] for k in PATH_KEYS[section] if isinstance(t.get(k), str)]
+            if applies(t, clip):
+                files += [t[k] for k in PATH_KEYS[section] if isinstance(t.get(k), str)]
     if cfg.retarget is not None:
         files += [str(getattr(cfg.retarget, k)) for k in PATH_KEYS["retarget"]
                   if getattr(cfg.retarget, k, None) is not None]
     return files
 
 
-def config_sha256(cfg: PipelineConfig, amc: str, asf: str) -> str:
-    """Digest of the resolved configuration of one clip, including referenced files' content.
+def config_sha256(cfg: PipelineConfig, amc: str, asf: str, clip: str | None = None) -> str:
+    """Digest of what in the resolved configuration acts on the clip named ``clip``,
+    including referenced files' content.
 
-    The clip's own paths are left out (their content is hashed separately), so the
-    same data found at a new place still counts as done.
+    Only :func:`resolved_dict` for ``clip`` counts (the contacts and obstacles that
+    apply to it, without their ``clips`` patterns; ``[render]`` only when rendering is
+    on) and the files it refers to: a change elsewhere does not redo the clip. The
+    clip's own paths are left out (their content is hashed separately), so the same
+    data found at a new place still counts as done. ``clip=None`` digests every table.
     """
-    d = resolved_dict(cfg, None, None)
+    d = resolved_dict(cfg, None, None, clip=clip)
     h = hashlib.sha256(dumps_toml(d).encode("utf-8"))
-    for f in referenced_files(cfg):
+    for f in referenced_files(cfg, clip):
         h.update(f.encode("utf-8") + b"\0" + (file_sha256(f).encode() if Path(f).is_file() else b"missing"))
     return h.hexdigest()
 
 
 # ------------------------------------------------------------------- markers
-def input_digests(cfg: PipelineConfig, amc: str, asf: str) -> dict:
+def input_digests(cfg: PipelineConfig, amc: str, asf: str, clip: str | None = None) -> dict:
+    """sha256 of the clip's AMC, its ASF and of the configuration that acts on ``clip``
+    (the clip's folder name, which the ``clips`` patterns match)."""
     return {"amc_sha256": file_sha256(amc), "asf_sha256": file_sha256(asf),
-            "config_sha256": config_sha256(cfg, amc, asf)}
+            "config_sha256": config_sha256(cfg, amc, asf, clip)}
+
+
+def output_record(path: Path) -> dict:
+    """``{"size": bytes, "sha256": hex}`` of a written file, read back from disk."""
+    return {"size": Path(path).stat().st_size, "sha256": file_sha256(path)}
+
+
+def _matches(path: Path, record) -> bool:
+    """Whether the file at ``path`` is the one ``record`` (:func:`output_record`) describes:
+    the size first (a truncated file fails without being read), then the digest."""
+    if not isinstance(record, dict) or not path.is_file() or path.is_symlink():
+        return False
+    try:
+        return path.stat().st_size == record.get("size") and file_sha256(path) == record.get("sha256")
+    except OSError:
+        return False
 
 
 def read_marker(clip_dir: Path, digests: dict) -> dict | None:
-    """The summary stored in a clip's marker when the clip is complete, else None."""
+    """The summary stored in a clip's marker when the clip is complete, else None:
+    the marker is of this version, its input digests equal ``digests`` and every output
+    it lists is on disk with its recorded size and sha256."""
     m = Path(clip_dir) / MARKER
     try:
         data = json.loads(m.read_bytes())
@@ -232,19 +324,22 @@ def read_marker(clip_dir: Path, digests: dict) -> dict | None:
         return None
     if any(data.get(k) != v for k, v in digests.items()):
         return None
-    files = data.get("files")
-    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+    outputs = data.get("outputs")
+    if not isinstance(outputs, dict) or not outputs:
         return None
-    for f in files:
+    for f, record in outputs.items():
         if Path(f).is_absolute() or ".." in Path(f).parts:
             return None
-        if not (Path(clip_dir) / f).is_file():
+        if not _matches(Path(clip_dir) / f, record):
             return None
     return data.get("summary")
 
 
 def write_marker(clip_dir: Path, digests: dict, files: list[str], summary: dict) -> None:
-    write_json(Path(clip_dir) / MARKER, {"version": MARKER_VERSION, **digests, "files": sorted(files),
+    """The clip's marker, written last: the input digests, each output's
+    :func:`output_record` (``files``: names relative to ``clip_dir``) and the summary."""
+    outputs = {f: output_record(Path(clip_dir) / f) for f in sorted(files)}
+    write_json(Path(clip_dir) / MARKER, {"version": MARKER_VERSION, **digests, "outputs": outputs,
                                          "summary": summary})
 
 

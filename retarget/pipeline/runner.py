@@ -6,7 +6,7 @@ the same :func:`run_clip` runs in this process, in a ``spawn`` process pool, or 
 distributed cluster. ``workers=N`` is this process plus ``N - 1`` spawned ones. Clips are
 handed out as workers free up (one running per process locally, ``2 x`` the cluster's
 threads on Dask) and results are taken as they complete, so memory does not grow with
-the number of clips. This process draws each finished clip's report plots (matplotlib)
+the number of clips. This process draws each finished clip's report plots (SVG files)
 while the workers go on, and writes ``summary.json`` and ``index.html`` at the end.
 """
 
@@ -15,28 +15,34 @@ from __future__ import annotations
 import collections
 import concurrent.futures as cf
 import contextlib
+import gc
+import math
 import multiprocessing
 import os
 import queue
-import shutil
 import socket
 import sys
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
 from .. import clips
 from ..errors import ConfigError, ParseError, RetargetError
-from . import stages, verdicts
+from . import outdir, stages, verdicts
 from .. import report_html
+from ..acclaim import temp_token_of
 from .config import PipelineConfig, load_pipeline, validate_for_skeletons
 from .outputs import (MARKER, input_digests, inside, read_marker, remove_marker, safe_name,
                       write_json, write_marker)
 from .stages import ClipTask
 
-SCHEDULER_TIMEOUT = "10s"  # how long to wait for a Dask scheduler to answer
+# How long --scheduler waits [s] for a Dask scheduler to answer (connect and handshake),
+# and then for its first worker; the environment variables override them.
+SCHEDULER_TIMEOUT_ENV, SCHEDULER_TIMEOUT = "RETARGET_SCHEDULER_TIMEOUT", 10.0
+WORKERS_TIMEOUT_ENV, WORKERS_TIMEOUT = "RETARGET_WORKERS_TIMEOUT", 60.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class JobResult:
     out: str
     clips: tuple  # summary dicts, in clip-name order
     seconds: float
+    errors: tuple = ()  # one line each: a job-level output (summary.json, index.html) not written
 
     @property
     def counts(self) -> dict:
@@ -72,8 +79,9 @@ class JobResult:
         return self.exit_code_for(strict=False)
 
     def exit_code_for(self, strict: bool) -> int:
-        """:attr:`exit_code`; ``strict`` makes a clip that needs review count as a failure."""
-        return 1 if self.failed or (strict and self.review) else 0
+        """:attr:`exit_code`; ``strict`` makes a clip that needs review count as a failure.
+        A job-level output that could not be written (:attr:`errors`) is 1 too."""
+        return 1 if self.failed or self.errors or (strict and self.review) else 0
 
     def closing_line(self) -> str:
         """``7 clips: 5 ok, 2 review, 0 failed`` (the run's last line)."""
@@ -150,6 +158,8 @@ def prepare(pipeline, clips=None) -> Job:
 
 # ------------------------------------------------------------------- one clip
 def _one_line(e: BaseException) -> str:
+    if isinstance(e, OSError) and e.filename and e.strerror:  # "/out/02_01/report.json: No space left on device"
+        return " ".join(f"{e.filename}: {e.strerror}".split())
     text = " ".join(str(e).split())
     if isinstance(e, RetargetError):
         return text
@@ -168,6 +178,7 @@ def _failed(task: ClipTask, reason: str, timings: dict, worker: str) -> dict:
             "timings": {k: round(v, 6) for k, v in timings.items()}}
 
 
+@outdir.with_run_token  # its temp files carry the token of the run holding out's lock
 def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True) -> dict:
     """Run one clip through every stage and write its outputs; never raises for a bad clip.
 
@@ -182,7 +193,7 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
     try:
         clip_dir = inside(out_dir, out_dir / task.name)
         # the discovery warnings are inputs of the verdict: a clip paired differently is redone
-        digests = {**input_digests(cfg, task.amc, task.asf), "warnings": list(task.warnings)}
+        digests = {**input_digests(cfg, task.amc, task.asf, task.name), "warnings": list(task.warnings)}
     except (OSError, ConfigError) as e:
         return _failed(task, _one_line(e), {"total": time.perf_counter() - t0}, worker)
     if resume:
@@ -193,7 +204,6 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
     try:
         if clip_dir.exists():
             remove_marker(clip_dir)  # from here until the new marker, the clip counts as incomplete
-            _remove_temporaries(clip_dir)
         loaded = stages.load(task, cfg)
         tg = stages.targets(loaded, cfg)
         solved = stages.solve(tg, cfg)
@@ -207,7 +217,11 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
         seconds = time.perf_counter() - t0
         report = stages.report(result, round(seconds, 6))
         files = stages.write(result, cfg, clip_dir, rep=report)
+        # the plots are drawn here, from the check's arrays (no JSON round trip), and are
+        # outputs like the others: in the marker, checked on --resume
+        plots = report_html.write_plots(clip_dir, report, stages.plot_series(result))
         files += [str(p.resolve().relative_to(clip_dir)) for p in previews]
+        files += [str(p.relative_to(clip_dir)) for p in plots]  # (plots/ may be a link inside out)
         timings["total"] = time.perf_counter() - t0
         rep = report["summary"]
         summary = {"clip": task.name, "amc": task.amc, "skeleton": loaded.skeleton_path, "worker": worker,
@@ -224,33 +238,26 @@ def run_clip(task: ClipTask, cfg: PipelineConfig, out: str, resume: bool = True)
         return _failed(task, _one_line(e), timings, worker)
 
 
-def _remove_temporaries(folder: Path) -> None:
-    """Temp files of atomic writes that a killed run left behind (``.NAME.XXXX.tmp``)."""
-    for p in folder.glob(".*.tmp"):
-        if p.is_file() and not p.is_symlink():
-            p.unlink(missing_ok=True)
-
-
 def _remove_outputs(out_dir: Path, clip_dir: Path, task: ClipTask) -> None:
     """Delete what an earlier run wrote for a clip that now fails, so no stale result
-    sits beside a failure. Only the names this module writes, only inside ``out_dir``."""
+    sits beside a failure. Only the names we write, only inside ``out_dir``: a file of the
+    user's in the clip's folder, its preview/ or plots/ stays."""
     if not clip_dir.is_dir() or clip_dir.is_symlink():
         return
     clip_dir = inside(out_dir, clip_dir)
     remove_marker(clip_dir)
     for name in clips.output_names(task.name) + ("report.json", "pipeline.toml"):
         (clip_dir / name).unlink(missing_ok=True)
-    for sub in ("preview", "plots"):
-        folder = clip_dir / sub
-        if folder.is_dir() and not folder.is_symlink():
-            shutil.rmtree(inside(out_dir, folder))
+    outdir.remove_preview(clip_dir / outdir.PREVIEW_DIR, rmdir=True)
+    outdir.remove_plots(clip_dir / outdir.PLOTS_DIR, rmdir=True)
 
 
 # ------------------------------------------------------------------- executors
 class _Sink:
     """Where finished clips go: the job's results and progress display (``record``,
-    from any thread) and their report plots (``draw_plots``, drawn in this process so
-    that the workers never import matplotlib). Calling it does both."""
+    from any thread), and a check of their report plots (``draw_plots``: the worker drew
+    them with the clip; drawn again here only when missing or cut short, a few ms of SVG
+    text per clip, :mod:`retarget.svgplot`). Calling it does both."""
 
     def __init__(self, out: Path, bar):
         self.out, self.bar = out, bar
@@ -263,8 +270,26 @@ class _Sink:
             self.bar.update(s)
 
     def draw_plots(self, s: dict) -> None:
+        """Draw a processed clip's plots. When they cannot be written (a full disk, a
+        link out of ``out``) the clip fails: ``s`` becomes its failed summary in place
+        (the job's results hold it), its outputs are removed so that ``--resume`` redoes
+        it, and a pool clip, whose progress line is out already, gets a line saying so."""
         if s["status"] in verdicts.PROCESSED and not s.get("resumed"):
-            report_html.clip_plots(inside(self.out, self.out / s["clip"]))
+            clip_dir = inside(self.out, self.out / s["clip"])
+            try:
+                report_html.clip_plots(clip_dir)
+            except (OSError, ConfigError) as e:  # ConfigError: a plots/ link leading out of --out
+                task = ClipTask(name=s["clip"], amc=s.get("amc", ""), asf=s.get("skeleton", ""),
+                                warnings=tuple(s.get("warnings", ())))
+                _remove_outputs(self.out, clip_dir, task)
+                failed = _failed(task, f"report plots: {_one_line(e)}", s.get("timings", {}), s.get("worker", ""))
+                shown = any(r is s for r in self.results)
+                s.clear()
+                s.update(failed)
+                note = getattr(self.bar, "note", None)
+                if shown and note is not None:
+                    with self._lock:
+                        note(f"{s['clip']} failed: {s['reason']}")
 
     def __call__(self, s: dict) -> None:
         self.draw_plots(s)
@@ -275,8 +300,8 @@ class _TaskList:
     """The clips still to start (largest first), shared by the threads that hand them out.
 
     ``take()`` gives the largest clip left, ``take(smallest=True)`` the smallest: this
-    process, which also draws every clip's plots, takes the small ones, so it is never
-    long away from its plot queue and the spawned workers get the long clips.
+    process, which also checks every finished clip's plots, takes the small ones, so it
+    is never long away from that queue and the spawned workers get the long clips.
     """
 
     def __init__(self, tasks):
@@ -442,16 +467,111 @@ def _feed_pool(slots, todo, cfg, out, resume, collect, to_draw, errors, obstacle
         to_draw.put(None)
 
 
+def _seconds_from_env(name: str, default: float) -> float:
+    """A timeout [s] from environment variable ``name`` (a number > 0), else ``default``."""
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(name, f"must be a number of seconds > 0, got {text!r}", value=text)
+    return value
+
+
+async def _identify(address: str, seconds: float) -> dict:
+    """The ``identity`` reply of whatever listens at ``address`` (a Dask scheduler says
+    ``{"type": "Scheduler", ...}``), all within ``seconds``. Connecting alone is not
+    enough: a server that accepts and then says nothing (or HTTP) would hang the client."""
+    import asyncio  # here, not at the top: it costs every `retarget run` ~40 ms of start-up
+
+    from distributed import Security
+    from distributed.comm import connect
+
+    # the client's TLS settings from the Dask configuration, as Client itself would use (tls://)
+    tls = Security().get_connection_args("client")
+
+    async def ask():
+        comm = await connect(address, timeout=seconds, **tls)
+        try:
+            await comm.write({"op": "identity"})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    return await asyncio.wait_for(ask(), seconds)
+
+
+def _identify_quietly(address: str, seconds: float) -> dict:
+    """:func:`_identify` on an event loop of its own. A connection cut off by the timeout
+    in the middle of its handshake is left to the garbage collector by distributed; it is
+    collected here, so no ResourceWarning about it turns up later in the job."""
+    import asyncio  # only --scheduler needs it (see _identify)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ResourceWarning)
+        try:
+            return asyncio.run(_identify(address, seconds))
+        finally:
+            gc.collect()
+
+
+def _dask_client(distributed, address: str):
+    """A Client of the Dask scheduler at ``address`` that has at least one worker.
+
+    Anything else is a ConfigError (CLI exit 2) within the timeouts: nothing answering
+    (a closed port, a silent or HTTP server) within ``RETARGET_SCHEDULER_TIMEOUT``
+    seconds (default 10), a reply that is not a scheduler's (garbage bytes, a worker), or
+    no worker within ``RETARGET_WORKERS_TIMEOUT`` seconds (default 60).
+    """
+    connect_s = _seconds_from_env(SCHEDULER_TIMEOUT_ENV, SCHEDULER_TIMEOUT)
+    workers_s = _seconds_from_env(WORKERS_TIMEOUT_ENV, WORKERS_TIMEOUT)
+    import asyncio  # only --scheduler needs it (see _identify)
+
+    # In a thread of its own: asyncio.run needs a thread without a running event loop.
+    with cf.ThreadPoolExecutor(1) as ex:
+        fut = ex.submit(_identify_quietly, address, connect_s)
+        try:
+            reply = fut.result()
+        except (TimeoutError, asyncio.TimeoutError, OSError) as e:
+            timed_out = isinstance(e, TimeoutError) or "timed out" in str(e).lower()
+            detail = "" if timed_out or not str(e) else f": {_one_line(e)}"  # e.g. an unknown host name
+            raise ConfigError("--scheduler", f"no Dask scheduler answered at {address} within {connect_s:g} s "
+                                             f"({SCHEDULER_TIMEOUT_ENV}){detail}", value=address) from None
+        except Exception as e:  # bytes that do not decode as Dask messages, a malformed address
+            raise ConfigError("--scheduler", f"{address} is not a Dask scheduler: {_one_line(e)}",
+                              value=address) from None
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        what = f"a Dask {kind}" if isinstance(kind, str) else "something else"
+        raise ConfigError("--scheduler", f"{address} is not a Dask scheduler: it answered as {what}",
+                          value=address)
+    try:
+        client = distributed.Client(address, timeout=f"{connect_s}s")
+    except Exception as e:
+        raise ConfigError("--scheduler", f"cannot connect to the Dask scheduler at {address}: {_one_line(e)}",
+                          value=address) from None
+    try:
+        client.wait_for_workers(1, timeout=workers_s)
+    except TimeoutError:
+        client.close()
+        raise ConfigError("--scheduler", f"the Dask scheduler at {address} has no workers: none joined within "
+                                         f"{workers_s:g} s ({WORKERS_TIMEOUT_ENV}); start one with "
+                                         f"'dask worker {address}'", value=address) from None
+    except BaseException:
+        client.close()
+        raise
+    return client
+
+
 def _run_dask(tasks, cfg, out, resume, address, sink: "_Sink") -> None:
     try:
         import distributed
     except ImportError:
         raise ConfigError("--scheduler", "needs dask distributed: pip install 'dask[distributed]'") from None
-    try:
-        client = distributed.Client(address, timeout=SCHEDULER_TIMEOUT)
-    except (OSError, TimeoutError, ValueError) as e:
-        raise ConfigError("--scheduler", f"cannot reach the Dask scheduler at {address}: {_one_line(e)}",
-                          value=address) from None
+    client = _dask_client(distributed, address)
     try:
         n = max(1, sum(client.nthreads().values()))
         it = iter(tasks)
@@ -493,12 +613,19 @@ class PlainProgress:
             tail = f"failed: {s['reason']}"
         print(f"[{self.n}/{self.total}] {s['clip']} {tail}", file=self.stream, flush=True)
 
+    def note(self, line: str) -> None:
+        """A line about a clip already counted (it failed later: its plots were not written)."""
+        print(line, file=self.stream, flush=True)
+
 
 class NoProgress(PlainProgress):
     """Reports nothing: for library use and benchmarks (``run_job(..., progress=NoProgress)``)."""
 
     def update(self, s: dict) -> None:
         self.n += 1
+
+    def note(self, line: str) -> None:
+        return
 
 
 class RichProgress:
@@ -533,6 +660,9 @@ class RichProgress:
             self.bar.console.print(f"{s['clip']} {status}: {s.get('reason', '')}", markup=False, highlight=False)
         self.bar.update(self.task, advance=1, description=s["clip"], fps=f"{rate:,.0f} frames/s")
 
+    def note(self, line: str) -> None:
+        self.bar.console.print(line, markup=False, highlight=False)
+
 
 def make_progress(total: int, tty: bool | None = None):
     tty = sys.stderr.isatty() if tty is None else tty
@@ -547,11 +677,25 @@ def run_job(job: Job, out, workers: int | None = None, scheduler: str | None = N
     workers : local processes (default os.cpu_count(); 1 runs in this process)
     scheduler : a Dask scheduler address (``tcp://host:port``); overrides ``workers``
     resume : skip clips whose outputs are complete and match their inputs
+
+    One run per ``out`` at a time (``out/.retarget.lock``; outdir.OutLocked, a
+    ConfigError, names the run holding it). Before the first clip, a path the job would
+    write through a symlink out of ``out`` is a ConfigError (outdir.refuse_links).
     """
     t0 = time.perf_counter()
-    out = Path(out).resolve()
+    out = Path(out).resolve()  # a symlinked --out itself is followed: the user named it
     out.mkdir(parents=True, exist_ok=True)
-    _remove_temporaries(out)
+    with outdir.RunLock(out) as lock, temp_token_of(lock.token):
+        outdir.refuse_links(out, job.tasks)
+        outdir.sweep_temporaries(out, lock.dead_tokens)  # what runs killed before us left
+        try:
+            return _run_locked(job, out, t0, workers, scheduler, resume, progress)
+        finally:
+            outdir.sweep_temporaries(out, {lock.token})  # ours, of a write a dying worker left
+
+
+def _run_locked(job: Job, out: Path, t0: float, workers, scheduler, resume, progress) -> JobResult:
+    """:func:`run_job` once it holds the lock on ``out``."""
     workers = workers or os.cpu_count() or 1
     # Largest clips first (file size ~ frames): the last task to finish is then a small
     # one, so workers idle less at the end. Outputs do not depend on the order.
@@ -565,9 +709,20 @@ def run_job(job: Job, out, workers: int | None = None, scheduler: str | None = N
     results = sink.results
     results.sort(key=lambda s: s["clip"])
     seconds = time.perf_counter() - t0
-    write_summary(out, job, results, seconds, workers=None if scheduler else workers, scheduler=scheduler)
-    report_html.write_index(out)
-    return JobResult(str(out), tuple(results), seconds)
+    errors = []
+    try:
+        write_summary(out, job, results, seconds, workers=None if scheduler else workers, scheduler=scheduler)
+    except OSError as e:  # a full disk: say so in one line (exit 1); no stale summary or page is left
+        errors.append(f"summary.json not written: {_one_line(e)}")
+        for name in ("summary.json", report_html.INDEX_NAME):
+            (out / name).unlink(missing_ok=True)
+    else:
+        try:
+            report_html.write_index(out)
+        except OSError as e:
+            errors.append(f"{report_html.INDEX_NAME} not written: {_one_line(e)}")
+            (out / report_html.INDEX_NAME).unlink(missing_ok=True)
+    return JobResult(str(out), tuple(results), seconds, tuple(errors))
 
 
 def _size(path: str) -> int:

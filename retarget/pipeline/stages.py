@@ -17,7 +17,6 @@ returns for frames without an active contact -- and every frame is "free".
 
 from __future__ import annotations
 
-import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -30,9 +29,11 @@ from .. import clips as clips_mod
 from .. import contacts as contacts_mod
 from .. import feet as feet_mod
 from .. import ik, render as render_mod, stability, transfer
+from ..obstacles.config import obstacle_applies
+from . import config as config_mod
 from .config import PipelineConfig, build_obstacles
 from ..acclaim import atomic_write_bytes
-from . import verdicts
+from . import outdir, verdicts
 from .outputs import dumps_toml, inside, report_bytes, resolved_dict
 
 INCHES_TO_METRES = 0.0254
@@ -66,7 +67,7 @@ class Loaded:
     skeleton_path: str
     retarget: dict = field(default_factory=dict)
     seconds: float = 0.0
-    plants: object | None = None  # with [retarget] + [feet]: feet.FootPlants found on the source, moved to the target
+    plants: feet_mod.FootPlants | None = None  # with [retarget] + [feet]: the plants found on the source, moved to the target
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +77,9 @@ class Targets:
     contacts : [[contacts]] resolved (ContactTargets, targets [m]); plants : foot-plant
     contacts from [feet] (the pinned ones of ``feet``); obstacles : Obstacle objects [m];
     feet : the feet.FootPlants record (None without [feet])
+    bone_ends : (T, J, 3) [m] every bone's end on ``loaded.motion``
+        (``ik.continuity.bone_ends_m``), made once with [feet] and handed to the solve
+        and the check (None without [feet]: the solver makes its own)
     """
 
     loaded: Loaded
@@ -83,7 +87,8 @@ class Targets:
     plants: tuple = ()
     obstacles: tuple = ()
     seconds: float = 0.0
-    feet: object | None = None
+    feet: feet_mod.FootPlants | None = None
+    bone_ends: np.ndarray | None = None
 
     @property
     def all_contacts(self) -> tuple:
@@ -93,7 +98,7 @@ class Targets:
 @dataclass(frozen=True, eq=False)
 class Solved:
     targets: Targets
-    solution: object  # retarget.ik.Solution
+    solution: ik.Solution | None  # None: nothing to solve (every frame free)
     seconds: float = 0.0
 
 
@@ -102,17 +107,18 @@ class Result:
     """The final, checked clip: ``checked`` is a retarget.stability.Checked (all frames
     "free" when there was nothing to solve); ``feet`` holds foot-skate figures.
 
-    contact_error_m : (T, C) [m] each of ``targets.all_contacts``' distance from its
-        blended goal in the final motion (0 where the contact is inactive)
+    contact_error_m : [(K_c,) [m] per contact]: each of ``targets.all_contacts``' distance
+        from its blended goal in the final motion on each of its ``frames``
+        (``ik.per_contact_errors``: stored per contact, not as a (T, C) table)
     epsilon : [m] the solver's epsilon: a contact within it of its goal is met
     (both set by :func:`check`)
     """
 
     targets: Targets
-    checked: object
+    checked: stability.Checked
     feet: dict = field(default_factory=dict)
     seconds: float = 0.0
-    contact_error_m: np.ndarray | None = None
+    contact_error_m: list | None = None
     epsilon: float = 0.0
 
     @property
@@ -124,9 +130,13 @@ class Result:
 def read_skeleton(path: str, cfg: PipelineConfig, override: bool = True) -> Skeleton:
     """An ASF (or a BVH file's skeleton), with the pipeline's ``[input] metres_per_unit``
     (``bvh_metres_per_unit``) override when ``override`` (it applies to the clips' own
-    skeletons, not to a [retarget] target, whose BVH units are guessed)."""
+    skeletons); ``override=False`` reads the [retarget] target, with ``[retarget]
+    metres_per_unit`` when set (else the ASF's units, or the BVH unit guess)."""
     bvh = clips_mod.is_bvh(path)
-    mpu = (cfg.input.bvh_metres_per_unit if bvh else cfg.input.metres_per_unit) if override else None
+    if override:
+        mpu = cfg.input.bvh_metres_per_unit if bvh else cfg.input.metres_per_unit
+    else:
+        mpu = cfg.retarget.metres_per_unit if cfg.retarget is not None else None
     return clips_mod.read_skeleton_file(path, mpu)
 
 
@@ -154,27 +164,13 @@ def load(task: ClipTask, cfg: PipelineConfig) -> Loaded:
 
 
 # ------------------------------------------------------------------- targets
-_obstacle_cache: dict = {}
-
-
-def _obstacle_key(cfg: PipelineConfig) -> tuple:
-    return (cfg.path, repr(cfg.obstacles), cfg.base_dir)
-
-
 def obstacles(cfg: PipelineConfig) -> tuple:
-    """The job's obstacles, loaded once per process and configuration, not once per clip."""
-    key = _obstacle_key(cfg)
-    if key not in _obstacle_cache:
-        _obstacle_cache.clear()
-        _obstacle_cache[key] = build_obstacles(cfg)
-    return _obstacle_cache[key]
+    """The job's obstacles, built once per process and job (the ones validation built),
+    not once per clip (``config.build_obstacles``)."""
+    return build_obstacles(cfg)
 
 
-def preload_obstacles(cfg: PipelineConfig, loaded: tuple) -> None:
-    """Hand this process the obstacles another one loaded for ``cfg`` (a pool worker gets
-    the parent's: vertex and face arrays, so it never imports trimesh or reads the files)."""
-    _obstacle_cache.clear()
-    _obstacle_cache[_obstacle_key(cfg)] = loaded
+preload_obstacles = config_mod.preload_obstacles  # the pool's initializer (runner._pool)
 
 
 def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
@@ -184,19 +180,28 @@ def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
     if cfg.contacts:
         contacts = tuple(contacts_mod.contacts_from_config(cfg.contact_tables(), loaded.skeleton, loaded.motion,
                                                   Path(cfg.base_dir), clip=loaded.task.name))
-    feet = loaded.plants
+    feet, ends = loaded.plants, None
+    if cfg.feet_on:  # one FK of the clip for the feet, the solve and the check
+        ends = ik.continuity.bone_ends_m(loaded.skeleton, loaded.motion)
+        ends.flags.writeable = False  # shared by the stages: none may change it
     if feet is None and cfg.feet_on:
-        feet = feet_mod.detect(loaded.skeleton, loaded.motion, cfg.feet)
+        feet = feet_mod.detect(loaded.skeleton, loaded.motion, cfg.feet, ends)
     plants = feet.contacts if feet is not None else ()
-    return Targets(loaded, contacts, plants, obstacles(cfg), time.perf_counter() - t0, feet)
+    # an obstacle's clips = [...] keeps it to the clips it is meant for, as a contact's does
+    scene = tuple(o for o, t in zip(obstacles(cfg), cfg.obstacles) if obstacle_applies(t, loaded.task.name))
+    return Targets(loaded, contacts, plants, scene, time.perf_counter() - t0, feet, ends)
 
 
 # ------------------------------------------------------------------- solve
 def _keep_exact(solved: Motion, original: Motion) -> Motion:
     """``representable(solved)`` except where a value is the input's own (already exact)."""
-    snapped = representable(solved)
-    angles = np.where(solved.angles == original.angles, original.angles, snapped.angles)
-    return snapped.with_changes(angles=angles)
+    if solved.angle_unit != "deg":
+        return representable(solved)
+    angles = np.rad2deg(solved.angles)
+    np.deg2rad(angles, out=angles)  # representable(), in place: no whole-clip temporaries
+    np.copyto(angles, original.angles, where=solved.angles == original.angles)
+    angles.flags.writeable = False  # the Motion takes it as it is
+    return solved.with_changes(angles=angles)
 
 
 def solve(tg: Targets, cfg: PipelineConfig) -> Solved:
@@ -209,8 +214,13 @@ def solve(tg: Targets, cfg: PipelineConfig) -> Solved:
     loaded = tg.loaded
     if not (tg.all_contacts or tg.obstacles):
         return Solved(tg, None, time.perf_counter() - t0)
-    sol = ik.solve(loaded.skeleton, loaded.motion, list(tg.all_contacts), cfg.solver, obstacles=tg.obstacles)
-    sol = replace(sol, motion=_keep_exact(sol.motion, loaded.motion))
+    sol = ik.solve(loaded.skeleton, loaded.motion, list(tg.all_contacts), cfg.solver, obstacles=tg.obstacles,
+                   bone_ends=tg.bone_ends)
+    p_in = None if sol.steps is None else sol.steps.p_in  # the check reuses the input's bone ends
+    sol = replace(sol, motion=_keep_exact(sol.motion, loaded.motion), steps=None)  # (frees the solver's copies)
+    if p_in is not None:  # the snapped frames are posed again
+        sol = replace(sol, steps=ik.continuity.Steps(loaded.skeleton, loaded.motion, list(tg.all_contacts),
+                                                     sol.motion.angles, p_in))
     return Solved(tg, sol, time.perf_counter() - t0)
 
 
@@ -239,29 +249,47 @@ def check(solved: Solved, cfg: PipelineConfig) -> Result:
         if snapped:
             checked = replace(checked, motion=final)
     plants = tg.feet
+    ends_in = tg.bone_ends  # the input's bone ends [m] (with [feet]); the written motion's: one FK below
+    if ends_in is None and solved.solution is not None and solved.solution.steps is not None:
+        ends_in = solved.solution.steps.p_in
+    ends_out = ends_in if solved.solution is None else None
     if plants is not None and plants.contacts and solved.solution is not None:
         # Never worse than the input: a plant the written motion skates more is restored.
+        ends_out = ik.continuity.bone_ends_m(loaded.skeleton, checked.motion)
         kept, plants = feet_mod.keep_no_worse(loaded.skeleton, loaded.motion, checked.motion, plants,
-                                              cfg.feet.blend_frames, snap=lambda m: _keep_exact(m, loaded.motion))
+                                              cfg.feet.blend_frames, snap=lambda m: _keep_exact(m, loaded.motion),
+                                              ends_original=ends_in, ends_written=ends_out)
         if kept is not checked.motion:
             # restored legs step differently: measure the continuity of what is written
             checked, snapped = replace(checked, motion=kept), True
+            ends_out = ik.continuity.bone_ends_m(loaded.skeleton, kept)
             checked = replace(checked, max_added_step_m=ik.continuity.max_added_step(
-                loaded.skeleton, loaded.motion, kept, list(tg.all_contacts)))
+                loaded.skeleton, loaded.motion, kept, list(tg.all_contacts), p_in_m=ends_in, p_out_m=ends_out))
     # Per contact, on the motion that is written (after the snap above): one FK of it.
-    per_contact = ik.contact_error_table(loaded.skeleton, loaded.motion, checked.motion, list(tg.all_contacts))
+    per_contact = checked.contact_errors_m  # the check measured them on this motion, unless it changed since
+    if snapped or per_contact is None:
+        per_contact = ik.per_contact_errors(loaded.skeleton, loaded.motion, checked.motion, list(tg.all_contacts))
     if snapped:
         # the check measured the motion before the snap; the report describes the file
         # (the snap moves an angle by at most an ulp: the continuity figure stands)
-        checked = replace(checked, error_m=per_contact.max(axis=1, initial=0.0))
+        error = np.zeros(T)
+        for ct, e in zip(tg.all_contacts, per_contact):  # a contact's frames are unique
+            error[ct.frames] = np.maximum(error[ct.frames], e)
+        checked = replace(checked, error_m=error)
     feet = {}
     if plants is not None:
         checked = _mark_restored(checked, plants, tg.all_contacts, per_contact, cfg.solver.epsilon)
-        feet = feet_mod.summary(loaded.skeleton, loaded.motion, checked.motion, plants)
+        feet = feet_mod.summary(loaded.skeleton, loaded.motion, checked.motion, plants, ends_in, ends_out)
+    m, clear = checked.motion, np.asarray(checked.min_clearance_m, dtype=np.float64)
+    # a non-finite value anywhere fails the clip here, before anything is drawn or written
+    verdicts.require_finite((m.angles, m.root, m.translation, m.stretch), contact_errors=(per_contact, checked.error_m),
+                            clearances=np.where(clear == np.inf, 0.0, clear),  # inf: no obstacle near
+                            continuity_step=checked.max_added_step_m, feet_figures=feet,
+                            retarget_figures=loaded.retarget)
     return Result(tg, checked, feet, time.perf_counter() - t0, per_contact, cfg.solver.epsilon)
 
 
-def _mark_restored(checked, plants, contacts, per_contact: np.ndarray, epsilon: float):
+def _mark_restored(checked, plants, contacts, per_contact: list, epsilon: float):
     """Frames a restored plant's contact now misses are "rolled_back" (the leg is the input's there)."""
     restored = {p.name: p for p in plants.plants if p.status == "restored"}
     if not restored:
@@ -272,7 +300,7 @@ def _mark_restored(checked, plants, contacts, per_contact: np.ndarray, epsilon: 
         if ct.name not in restored:
             continue
         f = np.asarray(ct.frames)
-        missed = f[(per_contact[f, c] > epsilon) & (status[f] == "ok")]
+        missed = f[(per_contact[c] > epsilon) & (status[f] == "ok")]
         status[missed] = "rolled_back"
         reason[missed] = f"foot plant {ct.name} restored to the input: {restored[ct.name].reason}"
     return replace(checked, status=status.astype(str), reason=reason.astype(str))
@@ -284,8 +312,8 @@ def render(result: Result, cfg: PipelineConfig, clip_dir: Path) -> list[Path]:
     if not cfg.render.enabled:
         return []
     preview = inside(clip_dir, Path(clip_dir) / "preview")
-    if preview.exists():
-        shutil.rmtree(preview)  # a rerun must not leave frames of an older configuration
+    # a rerun must not leave frames of an older configuration; files of the user's there stay
+    outdir.remove_preview(preview)
     tg = result.targets
     ck = result.checked
     render_mod.configure_backend()  # PYOPENGL_PLATFORM: the user's choice, else the default (before pyrender loads)
@@ -335,6 +363,8 @@ def report(result: Result, seconds: float | None = None) -> dict:
     finite = bool(np.isfinite(err).all() and not np.isnan(clear).any()
                   and np.isfinite(ck.motion.angles).all() and np.isfinite(ck.motion.root).all())
     warnings = list(loaded.task.warnings) + verdicts.plant_warnings(summary.get("feet"))
+    verdicts.require_finite((ck.motion.angles, ck.motion.root), report_figures=summary, frame_errors=err,
+                            frame_clearances=np.where(clear == np.inf, 0.0, clear))  # inf: no obstacle near
     summary = {**verdicts.verdict(summary, warnings, finite), **summary}
     fallback = np.zeros(len(status), bool) if ck.fallback is None else np.asarray(ck.fallback, bool)
     frames = [
@@ -348,6 +378,21 @@ def report(result: Result, seconds: float | None = None) -> dict:
     # summary["frames"].
     return {"clip": loaded.task.name, "fps": float(loaded.motion.fps), "skeleton": loaded.skeleton_path,
             "summary": summary, "frames": frames}
+
+
+def plot_series(result: Result) -> dict:
+    """The per-frame arrays the report plots draw, straight from the check's arrays (what
+    ``report_html.frame_series`` reads back from ``report.json``, value for value):
+    frame (T,) int, error_m (T,) [m], min_clearance_m (T,) [m] (nan: no obstacle near),
+    rolled_back (T,) bool. ``report_html.write_plots(clip_dir, report, series)`` takes it."""
+    ck = result.checked
+    status = np.asarray(ck.status).astype(str)
+    clear = np.array(ck.min_clearance_m, dtype=np.float64)
+    clear[~np.isfinite(clear)] = np.nan
+    err = np.array(ck.error_m, dtype=np.float64)
+    err[~np.isfinite(err)] = np.nan
+    return {"frame": np.arange(len(status)), "error_m": err, "min_clearance_m": clear,
+            "rolled_back": status == "rolled_back"}
 
 
 def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | None = None,
@@ -370,7 +415,7 @@ def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | 
     if rep is None:
         rep = report(result, seconds)
     atomic_write_bytes(inside(clip_dir, clip_dir / "report.json"), report_bytes(rep))
-    resolved = resolved_dict(cfg, task.amc, task.asf, relative_to=clip_dir.resolve())
+    resolved = resolved_dict(cfg, task.amc, task.asf, relative_to=clip_dir.resolve(), clip=task.name)
     atomic_write_text(inside(clip_dir, clip_dir / "pipeline.toml"),
                       "# the resolved configuration that produced this clip (retarget run)\n" + dumps_toml(resolved))
     return written + ["report.json", "pipeline.toml"]

@@ -3,7 +3,8 @@
 A clip is ``ok`` when every contact is met on every frame it is active, no frame is
 rolled back or penetrates an obstacle, every figure is finite and nothing raised a
 warning; ``review`` when it was processed but something in it needs a person; ``failed``
-when it could not be processed. The verdict carries ``warnings`` (list of str) and a
+when it could not be processed, and also when any value of its motion or figures is not
+finite (:func:`require_finite`: such a result is never written). The verdict carries ``warnings`` (list of str) and a
 one-line ``reason`` ("" for ok clips) that the run's summary, progress lines and index
 page show.
 """
@@ -14,6 +15,8 @@ import math
 
 import numpy as np
 
+from ..errors import RetargetError
+
 OK, REVIEW, FAILED = "ok", "review", "failed"
 STATUSES = (OK, REVIEW, FAILED)
 #: statuses of clips that were processed (outputs written, plots drawn, resumable)
@@ -22,11 +25,12 @@ PROCESSED = (OK, REVIEW)
 LISTED = 3
 
 
-def contact_records(contacts, errors_m: np.ndarray, status: np.ndarray, epsilon: float) -> list[dict]:
+def contact_records(contacts, errors_m: list, status: np.ndarray, epsilon: float) -> list[dict]:
     """One record per contact, as ``report.json`` ``summary.contacts`` holds them.
 
     contacts : ContactTargets (hand contacts, then foot plants), C of them
-    errors_m : (T, C) [m] each contact's distance from its blended goal in the written motion
+    errors_m : [(K_c,) [m] per contact] each contact's distance from its blended goal in the
+        written motion on each of its ``frames`` (``ik.per_contact_errors``)
     status : (T,) str, the frames' stability status ("ok" | "rolled_back" | "free")
     epsilon : [m] a contact is met on a frame when its error is within it
     returns : [{"name", "effector", "frames", "met", "rolled_back", "worst_error_m"}, ...];
@@ -37,7 +41,7 @@ def contact_records(contacts, errors_m: np.ndarray, status: np.ndarray, epsilon:
     out = []
     for c, ct in enumerate(contacts):
         f = np.asarray(ct.frames, dtype=np.int64)
-        e = errors_m[f, c]
+        e = np.asarray(errors_m[c])
         out.append({"name": ct.label, "effector": ct.effector, "frames": int(len(f)),
                     "met": int(np.count_nonzero(e <= epsilon)), "rolled_back": int(np.count_nonzero(rolled[f])),
                     "worst_error_m": float(e.max()) if len(f) else 0.0})
@@ -58,6 +62,57 @@ def plant_warnings(feet) -> list[str]:
         why = str(p.get("reason") or "").strip()
         out.append(f"foot plant {p.get('name', '?')} {str(p['status']).replace('_', ' ')}" + (f": {why}" if why else ""))
     return out
+
+
+class NonFiniteResult(RetargetError):
+    """A clip's result holds a value that is not finite: the clip fails with this reason.
+
+    parts : the names of the parts that hold one (``("motion", "feet figures")``)
+    """
+
+    def __init__(self, parts, detail: str = ""):
+        self.parts = tuple(parts)
+        named = [p + (detail if i == 0 else "") for i, p in enumerate(self.parts)]  # detail: of the first part
+        super().__init__(f"non-finite values in the {', '.join(named)}; the clip is not written")
+
+
+def _finite_tree(x) -> bool:
+    """Whether every number in a JSON-like tree (dicts, lists, numbers, arrays) is finite."""
+    if isinstance(x, dict):
+        return all(_finite_tree(v) for v in x.values())
+    if isinstance(x, (list, tuple)):
+        return all(_finite_tree(v) for v in x)
+    if isinstance(x, np.ndarray):
+        return x.dtype.kind not in "fc" or bool(np.isfinite(x).all())
+    if isinstance(x, (float, np.floating)):
+        return math.isfinite(x)
+    return True
+
+
+def require_finite(motion_arrays, **figures) -> None:
+    """Raise :class:`NonFiniteResult` unless every value of a clip's result is finite.
+
+    motion_arrays : the written motion's arrays, each (T, ...) float (None: absent);
+        the message names the first frame and how many frames hold a non-finite value
+    figures : named parts of the report (arrays, numbers, dicts of figures); a part's
+        name with underscores shown as spaces (``contact_errors`` -> "contact errors")
+    """
+    bad_frames = None
+    for a in motion_arrays:
+        if a is None:
+            continue
+        a = np.asarray(a, dtype=np.float64)
+        bad = ~np.isfinite(a.reshape(len(a), -1)).all(axis=1) if a.size else np.zeros(len(a), bool)
+        bad_frames = bad if bad_frames is None else bad_frames | bad
+    parts = []
+    detail = ""
+    if bad_frames is not None and bad_frames.any():
+        parts.append("motion")
+        frames = np.flatnonzero(bad_frames)
+        detail = f" ({len(frames)} frame{'s' if len(frames) != 1 else ''}, the first {int(frames[0])})"
+    parts += [name.replace("_", " ") for name, v in figures.items() if not _finite_tree(v)]
+    if parts:
+        raise NonFiniteResult(parts, detail if parts[0] == "motion" else "")
 
 
 def _g(x: float) -> str:
@@ -98,15 +153,18 @@ def problems(summary: dict, finite: bool = True) -> list[str]:
 
 
 def verdict(summary: dict, warnings=(), finite: bool = True) -> dict:
-    """``{"status": "ok" | "review", "warnings": [...], "reason": str}`` of a processed clip.
+    """``{"status": "ok" | "review" | "failed", "warnings": [...], "reason": str}`` of a processed clip.
 
     The reason joins the problems (:func:`problems`) and the first :data:`LISTED`
     warnings (then how many more; ``warnings`` has them all) with "; "; it is "" for an
-    ok clip.
+    ok clip. A clip with a non-finite value (``finite`` False, or a figure of
+    ``summary`` that is not finite) is "failed", never "ok" or "review" (the pipeline
+    stops such a clip before it writes anything: :func:`require_finite`).
     """
     warnings = [str(w) for w in warnings]
+    finite = finite and _finite_tree(summary)
     found = problems(summary, finite)
-    status = REVIEW if found or warnings else OK
+    status = FAILED if not finite else REVIEW if found or warnings else OK
     named = warnings[:LISTED] + ([f"{len(warnings) - LISTED} more warnings"] if len(warnings) > LISTED else [])
     return {"status": status, "warnings": warnings, "reason": "; ".join(found + named)}
 

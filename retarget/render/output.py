@@ -7,14 +7,17 @@ and renamed when complete.
 
 from __future__ import annotations
 
+import errno
 import io
 import os
+import re
+import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from ..acclaim import atomic_write_bytes
+from ..acclaim import atomic_write_bytes, new_file_mode, temp_prefix
 
 BORDER_RGB = (237, 107, 0)  # amber-orange, as the rolled-back bones (scene.ROLLED_BACK)
 LABEL_BOX = (30, 30, 34)  # the dark box behind a label
@@ -152,11 +155,38 @@ def contact_sheet(thumbs, columns: int = 5, gap: int = 4, background=(255, 255, 
     return sheet
 
 
+_FRAME_COUNT = re.compile(rb"frame=\s*(\d+)")
+
+
+def video_frames(path: Path) -> int:
+    """The number of video frames in ``path``, read back with ffmpeg (imageio-ffmpeg's).
+
+    The packets are copied, not decoded (~0.1 s for 600 frames at 640x480). Raises
+    OSError naming the file when ffmpeg cannot read it (e.g. "moov atom not found": the
+    writer stopped before finishing the file).
+    """
+    import imageio_ffmpeg
+
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path), "-map", "0:v:0",
+           "-c", "copy", "-f", "null", "-"]
+    done = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    counts = _FRAME_COUNT.findall(done.stderr)
+    if done.returncode != 0 or not counts:
+        lines = [ln.strip() for ln in done.stderr.decode("utf-8", "replace").splitlines() if ln.strip()]
+        why = lines[-1] if lines else f"ffmpeg exit code {done.returncode}"
+        raise OSError(errno.EIO, f"the video does not read back, ffmpeg did not finish it (a full disk?): {why}",
+                      str(path))
+    return int(counts[-1])
+
+
 class VideoWriter:
-    """An H.264 mp4 (imageio-ffmpeg's own ffmpeg) that appears only when closed.
+    """An H.264 mp4 (imageio-ffmpeg's own ffmpeg) that appears only when closed and complete.
 
     Frames of odd width/height are padded by one edge pixel (yuv420p needs even sizes).
-    Use as a context manager: leaving with an exception removes the partial file.
+    Use as a context manager: leaving with an exception removes the partial file. On a
+    normal exit the video is read back (:func:`video_frames`) before it is renamed into
+    place: when ffmpeg failed (a full disk) the file would not play, and ffmpeg's exit
+    status does not reach imageio, so a short or unreadable video raises OSError here.
     """
 
     def __init__(self, path: Path, fps: float):
@@ -164,14 +194,21 @@ class VideoWriter:
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
-        os.close(fd)
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(self.path.stem), suffix=".mp4", dir=self.path.parent)
+        try:
+            os.fchmod(fd, new_file_mode())  # mkstemp makes it 0600; ffmpeg keeps the mode it finds
+        finally:
+            os.close(fd)
         self.tmp = Path(tmp)
         self.frames = 0
-        self._writer = imageio.get_writer(
-            self.tmp, format="FFMPEG", mode="I", fps=float(fps), codec="libx264", quality=7,
-            pixelformat="yuv420p", macro_block_size=1, ffmpeg_log_level="error",
-        )
+        try:
+            self._writer = imageio.get_writer(
+                self.tmp, format="FFMPEG", mode="I", fps=float(fps), codec="libx264", quality=7,
+                pixelformat="yuv420p", macro_block_size=1, ffmpeg_log_level="error",
+            )
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
 
     def append(self, image) -> None:
         h, w = image.shape[:2]
@@ -184,11 +221,19 @@ class VideoWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb):
+        done = False
         try:
             self._writer.close()
-        finally:
             if exc_type is None:
+                try:
+                    got = video_frames(self.tmp)
+                except OSError as e:  # name the video, not its temp file
+                    raise OSError(e.errno, e.strerror, str(self.path)) from None
+                if got != self.frames:
+                    raise OSError(errno.EIO, f"ffmpeg wrote {got} of {self.frames} frames", str(self.path))
                 os.replace(self.tmp, self.path)
-            else:
+                done = True
+        finally:
+            if not done:
                 self.tmp.unlink(missing_ok=True)
         return False

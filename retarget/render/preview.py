@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..skeleton import Motion, Skeleton
 from . import output
 from .scene import PreviewScene, status_array
@@ -18,6 +19,9 @@ FRAME_NAME = "frame_{:05d}.png"
 VIDEO_NAME = "preview.mp4"
 SHEET_NAME = "contact_sheet.png"
 _FRAME_RE = re.compile(r"^frame_\d{5,}\.png$")
+#: [px] width and height of a preview, each (``[render] size`` and ``retarget render --size``):
+#: 8192 x 8192 already takes ~4 GB and minutes per frame on a software rasterizer
+MIN_SIZE_PX, MAX_SIZE_PX = 16, 8192
 
 
 def preview_frames(n_frames: int, every: int) -> np.ndarray:
@@ -74,7 +78,7 @@ def render_preview(sk: Skeleton, motion: Motion, out_dir: Path, *, every: int = 
         when there are more than ``sheet_frames`` every k-th, as its caption says).
         Frame PNGs and a video left there by an earlier render are removed, so the folder
         always holds one consistent preview.
-    size : (width, height) [px]
+    size : (width, height) [px], each MIN_SIZE_PX..MAX_SIZE_PX (else a ConfigError)
     obstacles : objects with ``to_trimesh()`` [m]; contacts, feet : ContactTargets-like
         (``effector``, ``frames``, ``target`` [m], optional ``weight``); feet may hold
         any number of plants (one per pinned foot point)
@@ -89,6 +93,9 @@ def render_preview(sk: Skeleton, motion: Motion, out_dir: Path, *, every: int = 
     Returns the paths written: the frames in order, then the video (if any), then the sheet.
     """
     width, height = (int(v) for v in size)
+    if not (MIN_SIZE_PX <= width <= MAX_SIZE_PX and MIN_SIZE_PX <= height <= MAX_SIZE_PX):
+        raise ConfigError("size", f"width and height must be {MIN_SIZE_PX}..{MAX_SIZE_PX} px, got {width}x{height}",
+                          value=(width, height))
     frames = preview_frames(motion.n_frames, every)
     status = status_array(status, motion.n_frames)
     rolled = status == "rolled_back"
