@@ -1063,14 +1063,6 @@ def _all_digits(arr, start, length) -> bool:
     return bool((((b >= 48) & (b <= 57)) | ~inside).all())
 
 
-def _all_digits(arr, start, length) -> bool:
-    """Whether every byte of the tokens (length <= 9) is an ASCII digit."""
-    cols = np.arange(int(length.max()))
-    inside = cols[None, :] < length[:, None]
-    b = arr[np.minimum(start[:, None] + cols, len(arr) - 1)]
-    return bool((((b >= 48) & (b <= 57)) | ~inside).all())
-
-
 def _blocks(text: str, pos: int = 0):
     """The text's lines from ``pos`` (a line start), exactly as ``str.splitlines`` cuts
     them, a block at a time (blocks end right after a newline, so no line is split):

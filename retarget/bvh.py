@@ -298,7 +298,6 @@ def _header(sk: Skeleton, plan: _Plan, T: int, fps: float, scale: float, nl: str
         if what == "close":
             lines.append(f"{pad}}}")
             continue
-        b = plan.bones[k]
         name = plan.names[k]
         lines += [f"{pad}{'ROOT' if k == 0 else 'JOINT'} {name}", f"{pad}{{",
                   f"{pad}\tOFFSET {vec(plan.offset[k])}",

@@ -140,7 +140,7 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
         clear_at = None
         if obstacles and contacts:
             def clear_at(angles, frames):
-                return active_clearance(sk, original.with_changes(angles=angles).take(frames), contacts,
+                return active_clearance(sk, original.take(frames).with_changes(angles=angles[frames]), contacts,
                                         obstacles, act.take(frames))
         steps = solution.steps if finite.all() else None
         if steps is None or steps.original is not original:

@@ -72,6 +72,17 @@ def cmu_path(name: str) -> Path:
     return p
 
 
+def make_clip_job(root: Path, clips=("02_03.amc",), body: str = "") -> Path:
+    """A pipeline file ``root/job.toml`` over ``root/clips`` (links to CMU clips and 02.asf)."""
+    d = root / "clips"
+    d.mkdir(exist_ok=True)
+    for f in ("02.asf",) + tuple(clips):
+        (d / f).symlink_to(cmu_path(f))
+    job = root / "job.toml"
+    job.write_text('[input]\nclips = "clips"\n' + body)
+    return job
+
+
 @pytest.fixture(scope="session")
 def cmu_dir() -> Path:
     return cmu_path("")

@@ -10,7 +10,6 @@ fills a small one.
 from __future__ import annotations
 
 import errno
-import io
 import json
 import os
 import shutil
@@ -29,7 +28,7 @@ from retarget.report_html import ERROR_PLOT
 from retarget.cli.app import app
 from retarget.pipeline import prepare, run_job
 from retarget.pipeline.outputs import MARKER
-from retarget.pipeline.runner import NoProgress, PlainProgress
+from retarget.pipeline.runner import NoProgress
 from tests.conftest import cmu_path
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")

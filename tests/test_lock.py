@@ -21,19 +21,13 @@ from retarget.cli.app import app
 from retarget.errors import ConfigError
 from retarget.pipeline import outdir
 from retarget.pipeline.outdir import LOCK_NAME, TEMP_RE, Holder, OutLocked, RunLock
-from tests.conftest import cmu_path
+from conftest import make_clip_job
 
 HERE = socket.gethostname()
 
 
 def make_job(root: Path, clips=("02_03.amc",), body: str = "") -> Path:
-    d = root / "clips"
-    d.mkdir()
-    for f in ("02.asf",) + tuple(clips):
-        (d / f).symlink_to(cmu_path(f))
-    job = root / "job.toml"
-    job.write_text('[input]\nclips = "clips"\n' + body)
-    return job
+    return make_clip_job(root, clips, body)
 
 
 def run(*args):

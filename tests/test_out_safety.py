@@ -20,19 +20,13 @@ from retarget.errors import ConfigError
 from retarget.pipeline import outdir, prepare, run_job
 from retarget.pipeline.runner import NoProgress
 from retarget.pipeline.outputs import inside
-from tests.conftest import cmu_path
+from conftest import cmu_path, make_clip_job
 
 RENDER = "[render]\nenabled = true\nevery = 80\nsize = [64, 48]\n"
 
 
 def make_job(root: Path, body: str = "", clips=("02_03.amc",)) -> Path:
-    d = root / "clips"
-    d.mkdir(exist_ok=True)
-    for f in ("02.asf",) + tuple(clips):
-        (d / f).symlink_to(cmu_path(f))
-    job = root / "job.toml"
-    job.write_text('[input]\nclips = "clips"\n' + body)
-    return job
+    return make_clip_job(root, clips, body)
 
 
 def run(*args):

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..acclaim import atomic_write_text, read_amc, read_asf, representable, write_amc
+from ..acclaim import atomic_write_text, read_amc, representable
 from ..skeleton import Motion, Skeleton
 from .. import clips as clips_mod
 from .. import contacts as contacts_mod
