@@ -240,6 +240,9 @@ def test_the_small_sample_reads():
     (lambda s: s.replace("}\nMOTION", "}\nROOT B\n{\n}\nMOTION"), 16, "a second ROOT"),
     (lambda s: s.replace("Frames: 2", "Frames: 0"), 17, "at least one frame"),
     (lambda s: s.replace("Frames: 2", "Frames: two"), 17, "whole number of frames"),
+    # more digits than Python converts to an int (4,300): the reader's own error, not int()'s ValueError
+    (lambda s: s.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS " + "1" * 4301, 1), 9,
+     "needs a count 0..6"),
 ])
 def test_malformed_files_give_one_line_errors(edit, line, words):
     text = edit(SMALL)
