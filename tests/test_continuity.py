@@ -204,6 +204,7 @@ def test_steps_follow_frame_changes_exactly(sk02, walk, far_target_walk):
     whole = independent_excess(sk02, walk, walk.with_changes(angles=b), ct)
     assert np.allclose(steps.excess_with(frames, ends), whole, atol=1e-12)
     assert not np.allclose(steps.excess, whole)  # excess_with does not change the tracker
+    a[frames] = b[frames]  # the motion's angles hold the new pose (the solver's working array)
     steps.update(frames, ends)
     assert np.allclose(steps.excess, whole, atol=1e-12)
     assert steps.max_added() == pytest.approx(max(whole.max(), 0.0), abs=1e-12)

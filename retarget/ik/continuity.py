@@ -87,16 +87,18 @@ def excess_steps(sk: Skeleton, original: Motion, final: Motion, contacts: Sequen
 class Steps:
     """The excess (:func:`excess_steps`) of a motion that changes frame by frame.
 
-    One FK of the input and of the frames the motion moves from it, then FK of only the
-    frames that change: the passes that solve a few frames again compare candidates
-    without an FK of the whole clip per candidate.
+    The input's bone ends are kept; the motion's are not (a long clip's (T, J, 3) array is
+    large): they are posed again, by FK of only the frames a question needs (those the
+    motion moved from the input; the input's own bone ends elsewhere). So the passes that
+    solve a few frames again compare candidates without an FK of the whole clip.
 
     sk, original : the skeleton and the input motion; contacts : as :func:`goal_change`
-    angles : (T, J, 3) [rad] the motion's dofs now (None: the input's)
+    angles : (T, J, 3) [rad] the motion's dofs, read when needed (the solver's working
+        array, changed in place as frames are kept; None: the input's)
     p_in : the input's :func:`bone_ends_m` when the caller has it
 
-    Attributes: ``p_in``, ``p_out`` (T, J, 3) [m] bone ends of the input and of the motion
-    now; ``allow`` (T-1,) [m] the goals' own change; ``excess`` (T-1,) [m].
+    Attributes: ``p_in`` (T, J, 3) [m] bone ends of the input; ``allow`` (T-1,) [m] the
+    goals' own change; ``excess`` (T-1,) [m].
     """
 
     def __init__(self, sk: Skeleton, original: Motion, contacts: Sequence, angles: np.ndarray | None = None,
@@ -104,18 +106,13 @@ class Steps:
         self.sk, self.original = sk, original
         self.p_in = bone_ends_m(sk, original) if p_in is None else p_in
         self.allow = goal_change(sk, self.p_in, contacts)
-        self.p_out = np.array(self.p_in)
-        if angles is not None:
-            moved = np.flatnonzero((np.asarray(angles) != original.angles).any(axis=(1, 2)))
-            for a in range(0, len(moved), CHUNK_FRAMES):  # in chunks: no whole-clip temporaries
-                idx = moved[a:a + CHUNK_FRAMES]
-                self.p_out[idx] = self.ends_of(idx, angles[idx])
+        self.angles = original.angles if angles is None else angles
         T = original.n_frames
         self.excess = np.empty(max(T - 1, 0))
-        for a in range(0, T - 1, CHUNK_FRAMES):
+        for a in range(0, T - 1, CHUNK_FRAMES):  # in chunks: no whole-clip temporaries
             b = min(T - 1, a + CHUNK_FRAMES)
-            step = (self.p_out[a + 1:b + 1] - self.p_out[a:b]) - (self.p_in[a + 1:b + 1] - self.p_in[a:b])
-            self.excess[a:b] = np.linalg.norm(step, axis=2).max(axis=1) - self.allow[a:b]
+            p = self._ends_now(np.arange(a, b + 1))
+            self.excess[a:b] = self._excess_at(np.arange(a, b), p[:-1], p[1:])
 
     def ends(self, angles: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """(F, J, 3) [m] bone ends of ``frames`` posed with ``angles`` ((T, J, 3) [rad])."""
@@ -135,6 +132,15 @@ class Steps:
         out *= sk.metres_per_unit
         return out
 
+    def _ends_now(self, frames: np.ndarray) -> np.ndarray:
+        """(F, J, 3) [m] bone ends of ``frames`` in the motion now (the input's where it did not move)."""
+        out = self.p_in[frames]
+        moved = (self.angles[frames] != self.original.angles[frames]).any(axis=(1, 2))
+        if moved.any():
+            f = frames[moved]
+            out[moved] = self.ends_of(f, self.angles[f])
+        return out
+
     def _excess_at(self, tr: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Excess of transitions ``tr`` whose frames' bone ends are ``a`` (from) and ``b`` (to)."""
         if not len(tr):
@@ -148,27 +154,26 @@ class Steps:
         return np.unique(tr[(tr >= 0) & (tr < T - 1)])
 
     def excess_with(self, frames: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        """(T-1,) [m] the excess if ``frames`` ((F,) sorted unique) had bone ends ``ends`` ((F, J, 3) [m])."""
+        """(T-1,) [m] the excess if ``frames`` ((F,) sorted unique) had bone ends ``ends``
+        ((F, J, 3) [m]) and every other frame its pose now."""
         out = np.array(self.excess)
+        frames = np.asarray(frames)
         tr = self._touching(frames)
         if len(tr):
-            pos = np.full(len(self.p_in), -1)
-            pos[frames] = np.arange(len(frames))
-
-            def at(g):
-                p = self.p_out[g]
-                mine = pos[g] >= 0
-                p[mine] = ends[pos[g][mine]]
-                return p
-
-            out[tr] = self._excess_at(tr, at(tr), at(tr + 1))
+            need = np.union1d(tr, tr + 1)
+            p = np.empty((len(need), self.sk.n_bones, 3))
+            given = np.isin(need, frames)
+            p[given] = ends[np.searchsorted(frames, need[given])]
+            if (~given).any():
+                p[~given] = self._ends_now(need[~given])
+            out[tr] = self._excess_at(tr, p[np.searchsorted(need, tr)], p[np.searchsorted(need, tr + 1)])
         return out
 
     def update(self, frames: np.ndarray, ends: np.ndarray) -> None:
-        """The motion's ``frames`` ((F,) sorted unique) now have bone ends ``ends`` [m]."""
+        """The motion's ``frames`` ((F,) sorted unique) now have bone ends ``ends`` [m]
+        (and its angles array holds their new pose)."""
         if len(frames):
             self.excess = self.excess_with(frames, ends)
-            self.p_out[frames] = ends
 
     def beyond(self) -> float:
         """[m] the excess over TOLERANCE_M, summed over the clip's transitions."""
