@@ -1118,18 +1118,7 @@ def _first_bad_number(text: str, lines, path) -> ParseError | None:
 # ----------------------------------------------------------------------------- AMC: writing
 def _exact_degrees(x: np.ndarray) -> np.ndarray:
     """Degrees ``d`` with ``np.deg2rad(d) == x`` where one exists (else the nearest)."""
-    d = np.rad2deg(x)
-    bad = np.deg2rad(d) != x
-    for direction in (np.inf, -np.inf):
-        cand = d.copy()
-        for _ in range(4):
-            if not bad.any():
-                return d
-            cand = np.nextafter(cand, direction)
-            hit = bad & (np.deg2rad(cand) == x)
-            d[hit] = cand[hit]
-            bad &= ~hit
-    return d
+    return numtext.preimage(np.deg2rad, x, np.rad2deg(x))
 
 
 def representable(motion: Motion) -> Motion:

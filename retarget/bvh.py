@@ -174,18 +174,7 @@ def _exact_degrees(x: np.ndarray) -> np.ndarray:
 def _exact_sum(base: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Values ``c`` with ``c - base == t`` in float64 where one exists (else ``base + t``):
     the channel values a reader turns back into exactly these translations."""
-    c = base + t
-    bad = (c - base) != t
-    for direction in (np.inf, -np.inf):
-        cand = c.copy()
-        for _ in range(4):
-            if not bad.any():
-                return c
-            cand = np.nextafter(cand, direction)
-            hit = bad & ((cand - base) == t)
-            c[hit] = cand[hit]
-            bad &= ~hit
-    return c
+    return numtext.preimage(lambda c: c - base, t, base + t)
 
 
 def bvh_channels(sk: Skeleton, motion: Motion, units: str = "file") -> tuple[list, np.ndarray]:

@@ -47,6 +47,27 @@ _POW10_I = np.array([10 ** k for k in range(19)], dtype=np.int64)
 PAD = 32
 
 
+def preimage(forward, target: np.ndarray, guess: np.ndarray, ulps: int = 4) -> np.ndarray:
+    """float64 values ``c`` with ``forward(c) == target`` where one lies within ``ulps``
+    steps of ``guess`` on either side (else ``guess``): the values a writer puts in a
+    file so that the reader's conversion ``forward`` gives back exactly ``target``.
+
+    forward : elementwise float64 function (e.g. ``np.deg2rad``); target, guess : same shape
+    """
+    c = np.array(guess, dtype=np.float64)
+    bad = forward(c) != target
+    for direction in (np.inf, -np.inf):
+        cand = c.copy()
+        for _ in range(ulps):
+            if not bad.any():
+                return c
+            cand = np.nextafter(cand, direction)
+            hit = bad & (forward(cand) == target)
+            c[hit] = cand[hit]
+            bad &= ~hit
+    return c
+
+
 def padded(data: bytes) -> np.ndarray:
     """``data`` as a uint8 array with :data:`PAD` zero bytes on both sides, so that 8-byte
     reads around any token stay inside the buffer (offsets into it are ``PAD + i``)."""
