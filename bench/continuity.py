@@ -53,7 +53,7 @@ def window(sk, motion, effector, start, first, last, at, offset):
 
 def first_pass_only():
     """A context that turns the solver's warm-started passes off (the baseline)."""
-    mod = importlib.import_module("retarget.ik.solve")
+    mod = importlib.import_module("retarget.ik.passes")
 
     class Off:
         def __enter__(self):

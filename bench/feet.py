@@ -8,7 +8,7 @@ the jumps) and each case,
 - ``same``: the clip on its own skeleton,
 - ``legs``: the clip moved onto its skeleton with femur and tibia 20% longer (an ASF
   written here from the clip's own; the job's ``[retarget]`` path, i.e.
-  ``transfer.transfer_with_plants``),
+  ``transfer.retarget_clip``),
 
 the shipped feet-only job (``pipelines/foot_skate.toml``: its ``[solver]``,
 ``[stability]`` and ``[feet]`` tables) runs through ``retarget.pipeline`` on one
@@ -46,8 +46,8 @@ from retarget.acclaim import read_amc, read_asf, write_asf  # noqa: E402
 from retarget.kinematics import forward_kinematics  # noqa: E402
 from retarget.pipeline import prepare, run_job  # noqa: E402
 from retarget.pipeline.outputs import dumps_toml  # noqa: E402
-from retarget.pipeline.runner import NoProgress  # noqa: E402
-from retarget.transfer import transfer_with_plants  # noqa: E402
+from retarget.pipeline.progress import NoProgress  # noqa: E402
+from retarget.transfer import retarget_clip  # noqa: E402
 
 LEG_BONES = ("lfemur", "rfemur", "ltibia", "rtibia")
 FOOT_BONES = ("ltibia", "lfoot", "ltoes", "rtibia", "rfoot", "rtoes")
@@ -121,14 +121,14 @@ def run_case(cmu: Path, clip: str, case: str, work: Path) -> dict:
     result = run_job(job, folder / "out", workers=1, progress=NoProgress)
     seconds = time.perf_counter() - t0
     clip_summary = result.clips[0]
-    if clip_summary["status"] == "failed":
-        raise SystemExit(f"{clip} {case}: the job failed: {clip_summary['reason']}")
+    if clip_summary.status == "failed":
+        raise SystemExit(f"{clip} {case}: the job failed: {clip_summary.reason}")
     report = json.loads((folder / "out" / clip / "report.json").read_text())
     feet = report["summary"]["feet"]
     written = read_amc(folder / "out" / clip / f"{clip}.amc", target)
     source = read_amc(amc, src)
     if case == "legs":  # the plain transfer, as the job's [retarget] path moves the clip
-        naive = transfer_with_plants(src, source, target, job.config.retarget, job.config.feet)[0].motion
+        naive = retarget_clip(src, source, target, job.config.retarget, job.config.feet).motion
     else:
         naive = source
     held = [p for p in feet["plants"] if p["status"] != "left_alone"]

@@ -27,7 +27,7 @@ from scipy.optimize import least_squares
 
 from retarget.acclaim import read_amc, read_asf
 from retarget.ik import ContactTargets, SolverConfig, allowed_range, build_problem, solve
-from retarget.ik.jacobian import base_from_pose, chain_fk
+from retarget.ik.jacobian import chain_fk, input_base
 from retarget.ik.limits import column_limits
 from retarget.ik.reference import solve_frame_seed
 from retarget.kinematics import forward_kinematics
@@ -50,11 +50,13 @@ def frame_problem(sk, motion, pr, t):
 
     returns : base (jacobian.Base of the frame), q_in (n,) [rad], lo, hi (n,) [rad]
     """
-    pose = forward_kinematics(sk, motion.root[t : t + 1], motion.angles[t : t + 1])
+    pre = build_problem(sk, [("root", EFFECTOR)])  # the root path of the chain: its base's input pose
+    q_pre = motion.angles[t, pre.variables[:, 0], pre.variables[:, 1]][:, None]
+    base, _ = input_base(sk, pr, pre, motion.root[t : t + 1], q_pre)
     v = pr.variables
     q_in = motion.angles[t, v[:, 0], v[:, 1]]
     lo, hi = allowed_range(column_limits(sk, v), q_in, "hold")
-    return base_from_pose(sk, pr, pose), q_in, lo, hi
+    return base, q_in, lo, hi
 
 
 def reachable(sk, motion, frames, targets, epsilon, starts=6, seed=1):

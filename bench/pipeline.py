@@ -51,8 +51,11 @@ frames at the 2-worker rate. ``--dask`` then starts a real ``dask scheduler`` an
 ``dask worker`` (``--nworkers 2 --nthreads 1``, separate processes on 127.0.0.1, free
 ports, no dashboard), runs the same folder with ``--scheduler``, checks its outputs
 against the local 2-worker run (see :func:`outputs_of`), prints its throughput against
-local 2 workers and shuts the cluster down. ``--clips 10`` is a smoke run of a few
-tens of seconds.
+local 2 workers and the clips' stage times summed (as for local runs: a clip slower on a
+worker shows there, time between clips does not) and shuts the cluster down. It does so
+twice: with Dask's defaults, and with the workers' sampling profiler off
+(``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``; it samples every thread's stack
+every 10 ms). ``--clips 10`` is a smoke run of a few tens of seconds.
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ import time
 from pathlib import Path
 
 from retarget.pipeline import prepare, run_job
-from retarget.pipeline.runner import NoProgress
+from retarget.pipeline.progress import NoProgress
 
 ROOT = Path(__file__).resolve().parents[1]
 PIN = """
@@ -176,9 +179,9 @@ def time_folder(tmp: Path, name: str, clips: Path, repeat: int, counts, runs: in
             times[w].append(time.perf_counter() - t0)
             outs[w] = amc_bytes(out)
             shutil.rmtree(out)
-    frames = sum(c["frames"] for c in res[counts[0]].clips)
+    frames = sum(c.frames for c in res[counts[0]].clips)
     for w in counts:
-        ok = sum(c["status"] == "ok" for c in res[w].clips)
+        ok = sum(c.status == "ok" for c in res[w].clips)
         best, median = min(times[w]), statistics.median(times[w])
         print(f"workers={w}: best {best:5.2f} s  {len(res[w].clips) / best:5.2f} clips/s  {frames / best:7.0f} frames/s"
               f"   median {median:5.2f} s  {frames / median:7.0f} frames/s  ({ok}/{len(res[w].clips)} ok, "
@@ -355,11 +358,16 @@ def library(source: Path, n: int, counts, runs: int, dask: bool) -> None:
               f"(goal <= 10 min on 2 cores)")
         if dask:
             local = counts[-1]
-            wall = run_on_dask(folder, tmp / "outdask", nworkers=local)
-            same = outputs_of(tmp / "outdask") == outs[local]
-            print(f"dask (scheduler + {local} worker processes x 1 thread): {wall:6.1f} s  {frames / wall:6.0f} "
-                  f"frames/s = {min(walls[local]) / wall:.2f}x local {local} workers (goal >= 0.9x); "
-                  f"same outputs as local: {same}")
+            for label, env in (("defaults", {}), ("profiler off", {"DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"})):
+                shutil.rmtree(tmp / "outdask", ignore_errors=True)
+                wall = run_on_dask(folder, tmp / "outdask", nworkers=local, env=env)
+                same = outputs_of(tmp / "outdask") == outs[local]
+                st = stage_seconds(tmp / "outdask")
+                print(f"dask, {label} (scheduler + {local} worker processes x 1 thread): {wall:6.1f} s  "
+                      f"{frames / wall:6.0f} frames/s = {min(walls[local]) / wall:.2f}x local {local} workers "
+                      f"(goal >= 0.9x); clips' solve + check summed {st.get('solve', 0.0) + st.get('check', 0.0):.1f} s "
+                      f"(local {stages[local].get('solve', 0.0) + stages[local].get('check', 0.0):.1f} s); "
+                      f"same outputs as local: {same}")
 
 
 def _free_port() -> int:
@@ -393,15 +401,17 @@ def _stop(proc: subprocess.Popen, name: str, log: Path) -> None:
     print(f"warning: {name} left a process behind 10 s after it exited: killed")
 
 
-def run_on_dask(folder: Path, out: Path, nworkers: int) -> float:
+def run_on_dask(folder: Path, out: Path, nworkers: int, env: dict | None = None) -> float:
     """Start ``dask scheduler`` and ``dask worker --nworkers N --nthreads 1`` on 127.0.0.1
     (free ports, no dashboard), wait for the N workers, time ``retarget run --scheduler``
-    on ``folder`` and shut both down. Returns the run's wall time [s]."""
+    on ``folder`` and shut both down. Returns the run's wall time [s].
+
+    env : variables added to the cluster processes' environment (Dask configuration)"""
     import distributed
 
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    env = {**os.environ, "IGL_NUM_THREADS": "1"}  # one clip per thread (docs/pipeline.md)
+    env = {**os.environ, "IGL_NUM_THREADS": "1", **(env or {})}  # one clip per thread (docs/pipeline.md)
     # the `dask` command of this interpreter's installation (the one users start clusters with)
     beside = Path(sys.executable).with_name("dask")
     dask = str(beside) if beside.is_file() else shutil.which("dask")

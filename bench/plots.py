@@ -86,7 +86,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from retarget.pipeline import prepare, run_job
-    from retarget.pipeline.runner import NoProgress
+    from retarget.pipeline.progress import NoProgress
 
     subject = args.clip.stem.split("_")[0]
     with tempfile.TemporaryDirectory(prefix="retarget-plots-") as d:
@@ -102,13 +102,13 @@ def main() -> None:
             out = tmp / f"out{k}"
             result = run_job(prepare(job), out, workers=1, progress=NoProgress)
             (s,) = result.clips
-            if s["status"] == "failed":
-                raise SystemExit(f"the clip failed: {s['reason']}")
-            clip_dir = out / s["clip"]
+            if s.status == "failed":
+                raise SystemExit(f"the clip failed: {s.reason}")
+            clip_dir = out / s.clip
             timer = subprocess.run([sys.executable, "-c", TIMER, str(clip_dir)], capture_output=True, text=True,
                                    check=True)
             cold, warm, names, size = timer.stdout.split()
-            t = s["timings"]
+            t = s.timings
             rows.append({"solve": t["solve"], "check": t["check"], "total": t["total"], "cold": float(cold),
                          "warm": float(warm), "names": names, "bytes": int(size)})
     best = {k: min(r[k] for r in rows) for k in ("solve", "check", "total", "cold", "warm")}

@@ -25,22 +25,18 @@ new text, the shortest that reads back exactly.
 from __future__ import annotations
 
 import array
-import contextlib
-import contextvars
-import functools
 import itertools
 import math
-import os
 import re
-import secrets
-import tempfile
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import numtext
+from .atomic import atomic_write_chunks, atomic_write_text
 from .errors import ParseError, choices_text
 from .ranges import MAX_VALUE, METRES_PER_UNIT_RANGE
 from .skeleton import ALL_DOFS, INCHES_TO_METRES, Motion, Skeleton
@@ -564,6 +560,10 @@ def _check_magnitudes(motion: Motion, path) -> None:
     (in file units or the file's angle unit): beyond it FK could overflow. The arrays
     are tested at once; only a clip that fails is searched for the line."""
     angle_limit = np.deg2rad(MAX_VALUE) if motion.angle_unit == "deg" else MAX_VALUE
+    extra = [x for x in (motion.translation, motion.stretch) if x is not None]
+    if (np.abs(motion.angles).max(initial=0.0) <= angle_limit and np.abs(motion.root).max(initial=0.0) <= MAX_VALUE
+            and all(np.abs(x).max(initial=0.0) <= MAX_VALUE for x in extra)):
+        return  # the common case, one reduction per array (a NaN fails it: the full check below runs)
     big = (np.abs(motion.angles) > angle_limit).any(axis=(1, 2)) | (np.abs(motion.root) > MAX_VALUE).any(axis=1)
     if motion.translation is not None:
         big |= (np.abs(motion.translation) > MAX_VALUE).any(axis=(1, 2))
@@ -767,29 +767,29 @@ class _AmcReader:
         order = layout[0]
         data = piece.encode("ascii")
         arr = np.frombuffer(data, np.uint8)
-        ends = np.flatnonzero(arr == 10)
+        seps = np.flatnonzero(arr <= 32)  # spaces, line ends and any other control byte
+        kinds = arr[seps]
+        newlines = np.flatnonzero(kinds == 10)
         L = len(order) + 1
-        k = len(ends) // L
+        k = len(newlines) // L
         if k == 0:
             return None
-        ends = ends[: k * L]
-        crlf = bool(ends[0] > 0 and arr[ends[0] - 1] == 13)
+        crlf = bool(seps[newlines[0]] > 0 and arr[seps[newlines[0]] - 1] == 13)
         if self.crlf is None:
             self.crlf = crlf
-        if crlf != self.crlf or (crlf and not (arr[ends - 1] == 13).all()):
-            return None
-        stop = int(ends[-1]) + 1
-        if np.count_nonzero(arr[:stop] < 32) != len(ends) * (1 + crlf):  # tabs, lone CRs, other controls
+        if crlf != self.crlf:
             return None
         t = len(self.frame_numbers)
         if t + k > self.limit:
             return None
+        n_seps = int(newlines[k * L - 1]) + 1
+        stop = int(seps[n_seps - 1]) + 1
         first = self.frame_numbers[-1] + 1 if t else None
-        got = _regular_chunk(arr, numtext.padded(data[:stop]), 0, ends, int(crlf), order,
+        got = _regular_chunk(arr, numtext.padded(memoryview(data)[:stop]), seps[:n_seps], kinds[:n_seps], k, int(crlf), order,
                              [self.counts[j] for j in order], self.sk, first)
         if got is None:
             return None
-        values, first = got
+        values, first, frame_starts = got
         if self.order is None and not self.frame_numbers:
             self.order = order
         elif order != self.order:
@@ -799,8 +799,7 @@ class _AmcReader:
         self.segments.append((np.array(order, np.int64), k, self.ln + 1, values.reshape(k, -1), t))
         self.frame_numbers.frombytes((first + np.arange(k, dtype=np.int64)).tobytes())
         self.frame_lines.frombytes((self.ln + 1 + L * np.arange(k, dtype=np.int64)).tobytes())
-        starts = np.concatenate([[0], ends[L - 1: -1: L] + 1]).astype(np.int64)
-        self.frame_offsets.frombytes((pos + starts).tobytes())
+        self.frame_offsets.frombytes((pos + frame_starts).astype(np.int64).tobytes())
         self.ln += k * L
         return pos + stop
 
@@ -1007,52 +1006,75 @@ def _regular_layout(piece: str, sk: Skeleton):
     return (order, counts) if order else None
 
 
-def _regular_chunk(arr, buf, pos, lines_end, crlf, order, counts, sk, first):
-    """Values (k * nv,) of k whole regular frames whose lines end at ``lines_end``, and
-    the first frame number (``first``, or read when None); None if any line is not regular."""
+def _regular_chunk(arr, buf, seps, kinds, k, crlf, order, counts, sk, first):
+    """Values (k * nv,) of the k whole regular frames at the start of ``arr``, the first
+    frame number (``first``, or read when None) and each frame's start offset; None if
+    any line is not regular.
+
+    seps : offsets of every byte <= 32 in the frames' text (the last is the k-th frame's
+    last line end), kinds : those bytes. Regular means: per frame, the separators are a
+    frame line's end, then per bone of ``order`` one space per value and a line end
+    (``\\r\\n`` when ``crlf``), every token between them non-empty; bone lines start
+    with their names, frame lines are consecutive numbers, values plain finite decimals.
+    """
+    nl = b"\r\n" if crlf else b"\n"
+    per_frame = nl + b"".join(b" " * c + nl for c in counts)
+    S = len(per_frame)
+    if len(seps) != k * S or seps[0] == 0:
+        return None
+    if not np.array_equal(kinds.reshape(k, S), np.broadcast_to(np.frombuffer(per_frame, np.uint8), (k, S))):
+        return None
+    if crlf:
+        gap = np.diff(seps)
+        if not (gap[kinds[:-1] == 13] == 1).all():  # no byte between a CR and its LF
+            return None
+        ends = seps[kinds != 10]  # a token ends at a space or a CR; the next starts after it (and the LF)
+        starts = np.empty_like(ends)
+        starts[0] = 0
+        starts[1:] = ends[:-1] + 1 + (arr[ends[:-1]] == 13)
+    else:
+        ends = seps
+        starts = np.empty_like(ends)
+        starts[0] = 0
+        starts[1:] = ends[:-1] + 1
+    length = ends - starts
+    if length.min() <= 0:
+        return None
     L = len(order) + 1
-    k = len(lines_end) // L
-    starts = np.concatenate([[pos], lines_end[:-1] + 1])
-    content_end = lines_end - crlf
-    if ((content_end - starts) <= 0).any() or (content_end - starts).max() > MAX_LINE_CHARS:
-        return None
-    stop = int(lines_end[-1]) + 1
-    seps = np.flatnonzero(arr[pos:stop] <= 32) + pos  # spaces and line ends (other controls were refused)
-    is_sp = arr[seps] == 32
-    sp = seps[is_sp]
-    # one space between tokens: none at a line's ends, none doubled
-    if sp.size and (sp[0] == 0 or (arr[sp - 1] <= 32).any() or (arr[sp + 1] <= 32).any()):
-        return None
-    per_line = np.diff(np.searchsorted(sp, np.append(starts, stop)))  # spaces on each line
-    if not np.array_equal(per_line.reshape(k, L), np.broadcast_to([0] + list(counts), (k, L))):
+    nv = sum(counts)
+    row = np.arange(k, dtype=np.int64)[:, None] * (L + nv)  # each frame's first token
+    name_col = np.cumsum([1] + [1 + c for c in counts[:-1]])
+    value_col = np.concatenate([np.arange(c) + n + 1 for c, n in zip(counts, name_col)]).astype(np.int64)
+    # each bone line starts with its name: the token's length and bytes, 8 at a time
+    # (flat gathers: a 2-D fancy index would cost a transposed copy)
+    names = [sk.names[j].encode("utf-8") for j in order]
+    name_tok = (row + name_col).ravel()
+    if not np.array_equal(length[name_tok].reshape(k, L - 1), np.broadcast_to([len(n) for n in names], (k, L - 1))):
         return None
     words = numtext._words(buf)
     P = numtext.PAD
-    for row, j in enumerate(order, start=1):  # each bone line starts "name "
-        name = (sk.names[j] + " ").encode("utf-8")
-        s = starts[row::L]
-        for w in range(0, len(name), 8):
-            piece = name[w: w + 8]
-            want = int.from_bytes(piece, "little")
-            mask = (1 << (8 * len(piece))) - 1
-            if not np.all((words[P + s + w] & np.uint64(mask)) == np.uint64(want)):
-                return None
-    fs, fe = starts[::L], content_end[::L]  # frame-number lines: ASCII digits, consecutive
-    fl = fe - fs
+    for w in range(0, max(map(len, names)), 8):
+        cols = [i for i, n in enumerate(names) if len(n) > w]
+        want = np.array([int.from_bytes(names[i][w: w + 8], "little") for i in cols], np.uint64)
+        mask = np.array([(1 << (8 * len(names[i][w: w + 8]))) - 1 for i in cols], np.uint64)
+        got = words[starts[(row + name_col[cols]).ravel()] + (P + w)].reshape(k, len(cols))
+        if not np.array_equal(got & mask, np.broadcast_to(want, (k, len(cols)))):
+            return None
+    fs, fl = starts[row[:, 0]], length[row[:, 0]]  # frame-number lines: ASCII digits, consecutive
     if fl.max() > MAX_FRAME_DIGITS or not _all_digits(arr, fs, fl):
         return None
     numbers, _ = numtext.parse_decimals(buf, P + fs, fl)
     first = int(numbers[0]) if first is None else first
     if not np.array_equal(numbers, first + np.arange(k)):
         return None
-    vend = seps[np.flatnonzero(is_sp) + 1]  # a value ends at the next space or line end
-    vlen = vend - sp - 1
+    value_tok = (row + value_col).ravel()
+    vlen = length[value_tok]
     if vlen.max() > MAX_NUMBER_CHARS:
         return None
-    values, plain = numtext.parse_decimals(buf, P + sp + 1, vlen)
+    values, plain = numtext.parse_decimals(buf, P + starts[value_tok], vlen)
     if not plain.all() or not np.isfinite(values).all():
         return None
-    return values, first
+    return values, first, fs
 
 
 def _all_digits(arr, start, length) -> bool:
@@ -1068,13 +1090,15 @@ def _blocks(text: str, pos: int = 0):
     them, a block at a time (blocks end right after a newline, so no line is split):
     (its lines without line ends, each line's start offset, is the last block)."""
     n = len(text)
+    size = 1 << 12  # small first: a header reader stops after a few lines (2 MB split costs ~10 ms)
     while pos < n:
-        end = text.find("\n", pos + (1 << 20))
+        end = text.find("\n", pos + size)
         end = n if end < 0 else end + 1
         block = text[pos:end]
         starts = list(itertools.accumulate(map(len, block.splitlines(True)), initial=pos))
         yield block.splitlines(), starts, end == n
         pos = end
+        size = min(2 * size, 1 << 20)
 
 
 def _lines(text: str):
@@ -1175,27 +1199,59 @@ def format_amc(motion: Motion, sk: Skeleton) -> str:
 
 def amc_bytes(motion: Motion, sk: Skeleton) -> bytes:
     """:func:`format_amc` as UTF-8 bytes (what :func:`write_amc` writes)."""
+    return b"".join(amc_chunks(motion, sk))
+
+
+def amc_chunks(motion: Motion, sk: Skeleton) -> Iterator[bytes]:
+    """:func:`amc_bytes` in pieces of at most :data:`WRITE_CHUNK_FRAMES` frames' text, so
+    a long clip's file is never whole in memory (:func:`write_amc` writes them as they come).
+
+    A motion holding NaN or inf is a ValueError here, before the first piece.
+    """
     if not np.isfinite(motion.angles).all() or not np.isfinite(motion.root).all():
         raise ValueError("motion holds NaN or inf; refusing to write it")
     src = motion.source
     if isinstance(src, AmcSource) and src.fits(motion, sk):
-        order = src.bone_order
-        new, is_angle = _columns(motion, sk, order)
-        old, _ = _columns(motion, sk, order, (src.root, src.angles, src.translation, src.stretch))
-        changed = new.view(np.int64) != old.view(np.int64)
-        head = _header_text(motion, src).encode("utf-8")
-        if not changed.any() and head == src.text[: src.body].encode("utf-8"):
-            return src.text.encode("utf-8")
-        if src.regular:
-            # in chunks of frames (no value spans two frames: the same bytes), so the
-            # gather's per-value offsets stay bounded on a long clip (~10 kB a frame at once)
-            fs, T = src.frame_start, motion.n_frames
-            return head + b"".join(
-                _regular_body(replace(src, text=src.text[fs[a]:fs[min(T, a + WRITE_CHUNK_FRAMES)]], body=0),
-                              new[a:a + WRITE_CHUNK_FRAMES], changed[a:a + WRITE_CHUNK_FRAMES], is_angle,
-                              motion.angle_unit) for a in range(0, T, WRITE_CHUNK_FRAMES))
-        return head + _edited_body(src, sk, new, changed, is_angle, motion.angle_unit).encode("utf-8")
+        return _source_chunks(motion, sk, src)
     return _fresh_amc(motion, sk, src if isinstance(src, AmcSource) else None)
+
+
+def _source_chunks(motion: Motion, sk: Skeleton, src: AmcSource) -> Iterator[bytes]:
+    """The input file's text with the values no stage changed as they were (see :func:`format_amc`)."""
+    order = src.bone_order
+    T = motion.n_frames
+    spans = [(a, min(T, a + WRITE_CHUNK_FRAMES)) for a in range(0, T, WRITE_CHUNK_FRAMES)]
+
+    def changes(a: int, b: int) -> tuple:
+        """The file's values on frames [a, b), which are columns are angles, which values changed."""
+        new, is_angle = _columns(motion, sk, order, _frames_of(motion.root, motion.angles, motion.translation,
+                                                                motion.stretch, a, b))
+        old, _ = _columns(motion, sk, order, _frames_of(src.root, src.angles, src.translation, src.stretch, a, b))
+        return new, is_angle, new.view(np.int64) != old.view(np.int64)
+
+    head = _header_text(motion, src).encode("utf-8")
+    if head == src.text[: src.body].encode("utf-8") and not any(changes(a, b)[2].any() for a, b in spans):
+        step = 1 << 23  # the file as read, 8 M characters at a time
+        for i in range(0, len(src.text), step):
+            yield src.text[i: i + step].encode("utf-8")
+        return
+    yield head
+    if not src.regular:
+        new, is_angle, changed = changes(0, T)
+        yield _edited_body(src, sk, new, changed, is_angle, motion.angle_unit).encode("utf-8")
+        return
+    # in chunks of frames (no value spans two frames: the same bytes), so the gather's
+    # per-value offsets stay bounded on a long clip (~10 kB a frame at once)
+    fs = src.frame_start
+    for a, b in spans:
+        new, is_angle, changed = changes(a, b)
+        yield _regular_body(replace(src, text=src.text[fs[a]:fs[b]], body=0), new, changed, is_angle,
+                            motion.angle_unit)
+
+
+def _frames_of(root, angles, translation, stretch, a: int, b: int) -> tuple:
+    """Frames [a, b) of a motion's arrays (None stays None)."""
+    return tuple(None if x is None else x[a:b] for x in (root, angles, translation, stretch))
 
 
 def _header_text(motion: Motion, src: AmcSource | None) -> str:
@@ -1225,16 +1281,7 @@ def _regular_body(src: AmcSource, new: np.ndarray, changed: np.ndarray, is_angle
     start = seps[is_sp[which]] + 1
     end = seps[is_sp[which] + 1]
     pieces = numtext.shortest_pieces(_file_values(new.ravel()[which], np.tile(is_angle, len(new))[which], unit))
-    n = len(which)
-    piece_start = np.empty((n + 1, 3), np.int64)
-    piece_len = np.zeros((n + 1, 3), np.int64)
-    run_from = np.concatenate([[0], end])  # the input's text from the end of the last changed value
-    piece_start[:, 0] = run_from
-    piece_len[:, 0] = np.append(start, len(arr)) - run_from
-    piece_start[:n, 1:] = pieces.start + len(arr)
-    piece_len[:n, 1:] = pieces.length
-    pool = np.concatenate([arr, pieces.pool])
-    return numtext.gather_ranges(pool, piece_start.ravel(), piece_len.ravel()).tobytes()
+    return numtext.splice(arr, start, end, pieces).tobytes()
 
 
 _TOKEN = re.compile(r"\S+")
@@ -1279,16 +1326,26 @@ def _edited_body(src: AmcSource, sk: Skeleton, new, changed, is_angle, unit) -> 
     return "".join(out)
 
 
-def _fresh_amc(motion: Motion, sk: Skeleton, src: AmcSource | None) -> bytes:
-    """A whole AMC from the arrays: header, frame numbers, one line per bone, in one gather."""
+def _fresh_amc(motion: Motion, sk: Skeleton, src: AmcSource | None) -> Iterator[bytes]:
+    """A whole AMC from the arrays: the header, then :data:`WRITE_CHUNK_FRAMES` frames at a time."""
     T = motion.n_frames
     order = motion.bone_order or tuple(j for j in range(sk.n_bones) if sk.dofs[j])
     nl = (src.newline if src is not None else "\n").encode()
-    new, is_angle = _columns(motion, sk, order)
+    yield _header_text(motion, src).encode("utf-8")
+    for a in range(0, T, WRITE_CHUNK_FRAMES):
+        yield _fresh_frames(motion, sk, order, nl, a, min(T, a + WRITE_CHUNK_FRAMES))
+
+
+def _fresh_frames(motion: Motion, sk: Skeleton, order, nl: bytes, a: int, b: int) -> bytes:
+    """Frames [a, b) of an AMC body from the arrays: frame numbers, one line per bone, in one gather."""
+    T = b - a
+    new, is_angle = _columns(motion, sk, order, _frames_of(motion.root, motion.angles, motion.translation,
+                                                            motion.stretch, a, b))
     nv = new.shape[1]
     pieces = numtext.shortest_pieces(_file_values(new, is_angle, motion.angle_unit).ravel())
-    frames = numtext.digits_text(motion.first_frame + np.arange(T, dtype=np.int64))
-    nd = numtext.digit_count(motion.first_frame + np.arange(T, dtype=np.int64))
+    numbers = motion.first_frame + np.arange(a, b, dtype=np.int64)
+    frames = numtext.digits_text(numbers)
+    nd = numtext.digit_count(numbers)
     names = b"".join(sk.names[j].encode("utf-8") + b" " for j in order)
     name_len = np.array([len(sk.names[j].encode("utf-8")) + 1 for j in order], np.int64)
     consts = b" " + nl
@@ -1299,115 +1356,29 @@ def _fresh_amc(motion: Motion, sk: Skeleton, src: AmcSource | None) -> bytes:
     # per frame: number, newline, then per bone its name and per value (text, exponent, separator)
     counts = [len(sk.dofs[j]) for j in order]
     K = 2 + len(order) + 3 * nv
-    start = np.zeros((T, K), np.int64)
-    length = np.zeros((T, K), np.int64)
+    name_start = n0 + np.cumsum(name_len) - name_len
+    # the columns of one frame's ranges: constant ones (names, separators) and the values'
+    name_col = 2 + np.cumsum([0] + [1 + 3 * c for c in counts[:-1]])
+    value_col = np.concatenate([col + 1 + 3 * np.arange(c) for col, c in zip(name_col, counts)]).astype(np.int64)
+    last = np.concatenate([np.arange(c) == c - 1 for c in counts])  # a bone line's last value: a newline follows
+    row_start = np.zeros(K, np.int64)
+    row_len = np.zeros(K, np.int64)
+    row_start[1], row_len[1] = c0 + 1, len(nl)
+    row_start[name_col], row_len[name_col] = name_start, name_len
+    row_start[value_col + 2] = np.where(last, c0 + 1, c0)
+    row_len[value_col + 2] = np.where(last, len(nl), 1)
+    start = np.broadcast_to(row_start, (T, K)).copy()
+    length = np.broadcast_to(row_len, (T, K)).copy()
     start[:, 0] = f0 + np.arange(T) * 20 + 20 - nd
     length[:, 0] = nd
-    start[:, 1], length[:, 1] = c0 + 1, len(nl)
-    col, v = 2, 0
-    name_start = n0 + np.cumsum(name_len) - name_len
     ps = pieces.start.reshape(T, nv, 2)
     pl = pieces.length.reshape(T, nv, 2)
-    for i, cnt in enumerate(counts):
-        start[:, col], length[:, col] = name_start[i], name_len[i]
-        col += 1
-        for k in range(cnt):
-            start[:, col: col + 2] = ps[:, v]
-            length[:, col: col + 2] = pl[:, v]
-            last = k == cnt - 1
-            start[:, col + 2], length[:, col + 2] = (c0 + 1, len(nl)) if last else (c0, 1)
-            col += 3
-            v += 1
-    head = _header_text(motion, src).encode("utf-8")
-    return head + numtext.gather_ranges(pool, start.ravel(), length.ravel()).tobytes()
+    for k in (0, 1):  # a value's text and its exponent
+        start[:, value_col + k] = ps[:, :, k]
+        length[:, value_col + k] = pl[:, :, k]
+    return numtext.gather_ranges(pool, start.ravel(), length.ravel()).tobytes()
 
 
 def write_amc(motion: Motion, sk: Skeleton, path) -> None:
-    """Write an AMC file atomically (temp file, then rename)."""
-    atomic_write_bytes(path, amc_bytes(motion, sk))
-
-
-def atomic_write_text(path, text: str, durable: bool = True) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"), durable)
-
-
-@functools.lru_cache(maxsize=1)
-def _umask() -> int:
-    # Read once: os.umask can only be read by setting it, which is not thread-safe.
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def new_file_mode() -> int:
-    """The mode ``open(path, "w")`` gives a new file here: 0666 less the umask."""
-    return 0o666 & ~_umask()
-
-
-# Every temp file's name carries a token, ``.NAME.TOKEN-XXXXXXXX.tmp``: the run's (a
-# ``retarget run`` sets its lock's, :func:`temp_token_of`) or else this process's. So a
-# cleanup can delete exactly the temp files of a run it knows to be over, and never a
-# file of the user's or of a run still going (docs/pipeline.md, "What a run writes and deletes").
-TEMP_TOKEN_RE = re.compile(r"^[0-9a-f]{12}$")
-_PROCESS_TOKEN = secrets.token_hex(6)
-_RUN_TOKEN: contextvars.ContextVar = contextvars.ContextVar("retarget_temp_token", default=None)
-
-
-def temp_token() -> str:
-    """The token in the names of the temp files written now (12 hex digits)."""
-    return _RUN_TOKEN.get() or _PROCESS_TOKEN
-
-
-@contextlib.contextmanager
-def temp_token_of(token: str | None):
-    """Name the temp files written in this block (this thread) with ``token``; None keeps the current one."""
-    if token is not None and not TEMP_TOKEN_RE.match(token):
-        raise ValueError(f"temp token must be 12 hex digits, got {token!r}")
-    reset = _RUN_TOKEN.set(token or _RUN_TOKEN.get())
-    try:
-        yield
-    finally:
-        _RUN_TOKEN.reset(reset)
-
-
-def temp_prefix(name: str) -> str:
-    """``.NAME.TOKEN-``: how the temp file for a file ``name`` starts (mkstemp adds the rest)."""
-    return f".{name}.{temp_token()}-"
-
-
-def atomic_write_bytes(path, data: bytes, durable: bool = True) -> None:
-    """Write ``data`` to ``path`` so readers see the old file or the whole new one.
-
-    An OSError (a full disk: ENOSPC from the write, the fsync or the rename) names
-    ``path``, not the temp file, and leaves no temp file behind. ``durable=False``
-    skips the fsync (10-20 ms on a busy disk) for files that are redrawn whenever they
-    are found incomplete, such as the report plots.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
-    except OSError as e:
-        raise _naming(e, path) from None
-    try:
-        # mkstemp makes the file 0600; give it the mode a plain open() would (umask applies).
-        os.fchmod(fd, new_file_mode())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            if durable:
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(e, OSError):
-            raise _naming(e, path) from None
-        raise
-
-
-def _naming(e: OSError, path: Path) -> OSError:
-    """``e`` as the same OSError subclass, naming ``path`` (a write error such as ENOSPC
-    names no file; a rename error names the temp file)."""
-    if e.errno is None:
-        return e
-    return OSError(e.errno, e.strerror or os.strerror(e.errno), str(path))
+    """Write an AMC file atomically (temp file, then rename), a chunk of frames at a time."""
+    atomic_write_chunks(path, amc_chunks(motion, sk))

@@ -34,11 +34,11 @@ from __future__ import annotations
 import numpy as np
 
 from . import numtext
-from .acclaim import atomic_write_bytes
+from .atomic import atomic_write_bytes
 from .bvh_read import (BvhLayout, BvhSource, fps_from_frame_time, guess_units, is_bvh, parse_bvh, read_bvh,
                        read_bvh_skeleton, units_note)
+from .rotations import dof_angles, local_rotations
 from .skeleton import Motion, Skeleton
-from .transfer import dof_angles, local_rotations
 
 __all__ = ["UNITS", "BvhLayout", "BvhSource", "bvh_channels", "format_bvh", "bvh_bytes", "write_bvh", "read_bvh",
            "read_bvh_skeleton", "parse_bvh", "joint_order", "guess_units", "units_note", "is_bvh"]
@@ -174,7 +174,7 @@ def _exact_degrees(x: np.ndarray) -> np.ndarray:
 def _exact_sum(base: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Values ``c`` with ``c - base == t`` in float64 where one exists (else ``base + t``):
     the channel values a reader turns back into exactly these translations."""
-    return numtext.preimage(lambda c: c - base, t, base + t)
+    return numtext.preimage(np.subtract, t, base + t, args=(base,))
 
 
 def bvh_channels(sk: Skeleton, motion: Motion, units: str = "file") -> tuple[list, np.ndarray]:
@@ -252,7 +252,11 @@ def _values(sk: Skeleton, motion: Motion, plan: _Plan, units: str) -> np.ndarray
 
 # ----------------------------------------------------------------------------- text
 def _num(v: float) -> str:
-    """Shortest text that reads back as the same float64 (``repr``)."""
+    """Shortest text that reads back as the same float64 (``repr``: ``1.0``, ``-0.0``).
+
+    Not the ASF writer's ``acclaim._fmt``, which writes whole numbers without ``.0`` and
+    any zero as ``0``, as ASF files do: the two texts differ, and each file keeps its own.
+    """
     return repr(float(v))
 
 
@@ -351,30 +355,33 @@ def _edited(sk: Skeleton, motion: Motion, plan: _Plan, src: BvhSource) -> bytes:
     cols = _layout_columns(plan)
     now = _cells(motion, cols)
     was = _cells(motion, cols, (src.root, src.angles, src.translation))
-    changed = (now.view(np.int64) != was.view(np.int64)).ravel()
+    changed = now.view(np.int64) != was.view(np.int64)
     if not same_head:
-        changed |= (cols[0] != 0)[None, :].repeat(len(now), 0).ravel()  # positions depend on the skeleton
+        changed |= (cols[0] != 0)[None, :]  # positions depend on the skeleton
     if same_head and not changed.any():
         return text.encode("utf-8")
-    values = _values(sk, motion, plan, "file")
     head = text[: src.body] if same_head else _header(sk, plan, motion.n_frames, motion.fps, 1.0, src.newline)
+    which = np.flatnonzero(changed.ravel())
     body = np.frombuffer(text[src.body:].encode("ascii"), np.uint8)
-    tok = src.tokens
-    which = np.flatnonzero(changed)
-    pieces = numtext.shortest_pieces(values.ravel()[which])
-    off = len(body)
-    pool = np.concatenate([body, pieces.pool])
-    N = len(tok)
-    start = np.zeros((N + 1, 3), np.int64)
-    length = np.zeros((N + 1, 3), np.int64)
-    # range 0: what comes before the first value; then per value (text, text, what follows)
-    length[0, 2] = tok[0, 0] if N else len(body)
-    start[1:, 0], length[1:, 0] = tok[:, 0], tok[:, 1] - tok[:, 0]
-    start[1 + which, :2] = pieces.start + off
-    length[1 + which, :2] = pieces.length
-    start[1:, 2] = tok[:, 1]
-    length[1:, 2] = np.append(tok[1:, 0], len(body)) - tok[:, 1]
-    return head.encode("utf-8") + numtext.gather_ranges(pool, start.ravel(), length.ravel()).tobytes()
+    tok = src.tokens[which]
+    pieces = numtext.shortest_pieces(_cell_values(sk, cols, now.ravel()[which], which % now.shape[1]))
+    return head.encode("utf-8") + numtext.splice(body, tok[:, 0], tok[:, 1], pieces).tobytes()
+
+
+def _cell_values(sk: Skeleton, cols, cells: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """The file numbers of some cells of a BVH-read skeleton's channels, as :func:`_values`
+    gives them in file units (elementwise, so only the cells asked for are converted).
+
+    cells : (N,) the motion values behind them; col : (N,) their channel columns
+    """
+    kind, _, axis, base = cols
+    k = kind[col]
+    out = cells.copy()
+    r, p, t = k == 0, k == 1, k == 2
+    out[r] = _exact_degrees(cells[r])
+    out[p] = np.asarray(sk.position)[axis[col[p]]] + cells[p]
+    out[t] = _exact_sum(base[col[t]], cells[t])
+    return out
 
 
 def format_bvh(sk: Skeleton, motion: Motion, units: str = "file") -> str:

@@ -585,18 +585,16 @@ def _parse_values(text: str, head: _Header, path) -> tuple[np.ndarray, np.ndarra
     body = text[head.body:]
     data = body.encode("utf-8")
     arr = np.frombuffer(data, np.uint8)
-    space = arr <= 32  # space, tab, CR, LF and other control bytes separate numbers
-    # a token starts at a non-separator after a separator (or the text's start) and ends
-    # before a separator (or the text's end); bool masks, not an int64 diff of the text
-    word = ~space
-    first, last = word.copy(), word.copy()
-    first[1:] &= space[:-1]
-    last[:-1] &= space[1:]
-    starts, ends = np.flatnonzero(first), np.flatnonzero(last) + 1
-    del word, first, last
-    newlines = np.flatnonzero(arr == 10)
-    tok_line = np.searchsorted(newlines, starts)  # 0-based line of each token, from the body's first line
-    per_line = np.bincount(tok_line, minlength=len(newlines) + 1)
+    # Tokens are the runs between separators (space, tab, CR, LF and other control bytes):
+    # found from the separators' offsets alone, one pass over the text.
+    seps = np.flatnonzero(arr <= 32)
+    bounds = np.concatenate([[-1], seps, [len(arr)]])
+    gap = np.flatnonzero(np.diff(bounds) > 1)  # a token between bounds[g] and bounds[g + 1]
+    starts, ends = bounds[gap] + 1, bounds[gap + 1]
+    nl_before = np.concatenate([[0], np.cumsum(arr[seps] == 10)])  # newlines up to each bound
+    tok_line = nl_before[gap]  # 0-based line of each token, from the body's first line
+    newlines = nl_before[-1]
+    per_line = np.bincount(tok_line, minlength=newlines + 1)
     rows = np.flatnonzero(per_line > 0)
     if C == 0:
         rows = np.arange(T)  # nothing to read: T (empty) frames

@@ -16,10 +16,12 @@ from __future__ import annotations
 import fnmatch
 from pathlib import Path
 
-from .acclaim import atomic_write_bytes, format_asf, read_amc, read_asf, write_amc
+from .acclaim import format_asf, read_amc, read_asf, write_amc
+from .atomic import atomic_write_bytes
 from .bvh import is_bvh, read_bvh, read_bvh_skeleton, write_bvh
-from .errors import ConfigError, RetargetError
+from .errors import RetargetError
 from .ranges import check_metres_per_unit
+from .settings import rule
 from .skeleton import INCHES_TO_METRES, Motion, Skeleton
 
 FORMATS = ("same", "amc", "bvh")
@@ -31,16 +33,10 @@ def is_clip(path) -> bool:
     return Path(path).suffix.lower() in SUFFIXES
 
 
-def clip_patterns(key: str, value) -> tuple | None:
-    """A ``clips = [...]`` key of a ``[[contacts]]`` or ``[[obstacles]]`` entry, validated:
-    a non-empty list of clip names or fnmatch patterns (``"90_02"``, ``"02_*"``), or None
-    (the key omitted: every clip). A bad value raises ConfigError(key)."""
-    if value is None:
-        return None
-    if not isinstance(value, (list, tuple)) or not value or not all(isinstance(c, str) and c for c in value):
-        raise ConfigError(key, f"must be a list of clip names or patterns (e.g. [\"90_02\", \"02_*\"]), "
-                          f"got {value!r}", value=value)
-    return tuple(value)
+#: A ``clips = [...]`` key of a ``[[contacts]]`` or ``[[obstacles]]`` entry: a non-empty
+#: list of clip names or fnmatch patterns (``"90_02"``, ``"02_*"``); omitted: every clip.
+CLIP_PATTERNS = rule(lambda v: isinstance(v, (list, tuple)) and v and all(isinstance(c, str) and c for c in v),
+                     'must be a list of clip names or patterns (e.g. ["90_02", "02_*"])')
 
 
 def applies_to(patterns, clip: str) -> bool:

@@ -18,18 +18,20 @@ ends. ``blend_frames = 0`` switches hard. Ramps are clipped to the clip.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .clips import applies_to, clip_patterns
+from .clips import CLIP_PATTERNS, applies_to
 from .errors import ConfigError, SkeletonError, choices_text
 from .ranges import MAX_BLEND_FRAMES, MAX_VALUE
 from .ik import ContactTargets
 from .names import resolve_bone
+from .settings import at_most, boolean, check_table, is_whole, keys_of, nonempty_string, resolve_path, rule, setting
 
-CONTACT_KEYS = ("effector", "start", "frames", "target", "target_file", "pin", "blend_frames", "name", "clips")
 TARGET_KINDS = ("target", "target_file", "pin")
 DEFAULT_BLEND_FRAMES = 5
 
@@ -69,10 +71,6 @@ class ContactSpec:
     @property
     def key(self) -> str:
         return f"contacts[{self.index}]"
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 def _is_number(v) -> bool:
@@ -214,20 +212,47 @@ def _parses(text: str) -> bool:
     return True
 
 
+def _bone_name(k: str):
+    return setting(dataclasses.MISSING, rule(lambda v: isinstance(v, str) and v != "", "must be a bone name (a string)"),
+                   missing=f"missing; a contact needs {k}")
+
+
+class ContactTable:
+    """The keys of one ``[[contacts]]`` entry and their rules: a declaration that
+    ``settings.check_table`` reads (a checked entry becomes a :class:`ContactSpec`).
+
+    frames : [first, last] inclusive 0-based; target : [x, y, z] [m] world; target_file :
+    a CSV of frame,x,y,z rows [m]; pin : hold the clip's own pose of the window's first
+    frame; blend_frames : ramp length [frames]; name : report label (default: effector);
+    clips : names or fnmatch patterns of the clips it is for
+    """
+
+    effector: str = _bone_name("effector")
+    start: str = _bone_name("start")
+    frames: tuple | None = setting(
+        None, rule(lambda v: isinstance(v, (list, tuple)) and len(v) == 2 and all(is_whole(x) for x in v),
+                   "must be [first, last], two whole frame numbers"),
+        rule(lambda v: 0 <= v[0] <= v[1], "needs 0 <= first <= last (inclusive, 0-based)"),
+        convert=lambda v: (int(v[0]), int(v[1])), optional=False)
+    target: tuple | None = setting(
+        None, rule(lambda v: isinstance(v, (list, tuple)) and len(v) == 3 and all(_is_number(x) for x in v),
+                   "must be [x, y, z] in metres"),
+        rule(lambda v: all(math.isfinite(x) for x in v), "must be finite numbers [m]"),
+        convert=lambda v: np.array(v, dtype=np.float64), optional=False)
+    target_file: str | None = setting(None, nonempty_string("must be a file path"), optional=False)
+    pin: bool = setting(False, boolean())
+    blend_frames: int = setting(DEFAULT_BLEND_FRAMES, rule(lambda v: is_whole(v) and v >= 0, "must be a whole number >= 0"),
+                                at_most(MAX_BLEND_FRAMES, " frames", ","), convert=int)
+    name: str | None = setting(None, nonempty_string(), optional=False)
+    clips: tuple | None = setting(None, CLIP_PATTERNS, convert=tuple)
+
+
 def _validate_one(table, i: int, sk, base_dir: Path) -> ContactSpec:
     key = f"contacts[{i}]"
     if not isinstance(table, dict):
         raise ConfigError(key, f"must be a table, got {table!r}", value=table)
-    for k in table:
-        if k not in CONTACT_KEYS:
-            raise ConfigError(f"{key}.{k}", f"unknown key {k!r}; valid keys: {', '.join(CONTACT_KEYS)}",
-                              value=k, choices=CONTACT_KEYS)
-    for k in ("effector", "start"):
-        if k not in table:
-            raise ConfigError(f"{key}.{k}", f"missing; a contact needs {k}")
-        if not isinstance(table[k], str) or not table[k]:
-            raise ConfigError(f"{key}.{k}", f"must be a bone name (a string), got {table[k]!r}", value=table[k])
-    effector, start = table["effector"], table["start"]
+    given = check_table(ContactTable, table, key)
+    effector, start = given["effector"], given["start"]
     if sk is not None:  # names of another scheme (CMU names on a BVH skeleton) resolve to its bones
         effector, start = resolve_bone(sk, effector), resolve_bone(sk, start)
         if effector not in sk.names:
@@ -241,51 +266,20 @@ def _validate_one(table, i: int, sk, base_dir: Path) -> ContactSpec:
                 raise ConfigError(f"{key}.start", f"unknown bone {start!r}; valid starts for {effector!r}: "
                                   f"{', '.join(valid)}", value=start, choices=valid) from None
             raise ConfigError(f"{key}.start", str(err), value=start, choices=err.choices) from None
-    window = None
-    if "frames" in table:
-        fr = table["frames"]
-        if not isinstance(fr, (list, tuple)) or len(fr) != 2 or not all(_is_int(v) for v in fr):
-            raise ConfigError(f"{key}.frames", f"must be [first, last], two whole frame numbers, got {fr!r}", value=fr)
-        a, b = int(fr[0]), int(fr[1])
-        if a < 0 or b < a:
-            raise ConfigError(f"{key}.frames", f"needs 0 <= first <= last (inclusive, 0-based), got {fr!r}", value=fr)
-        window = (a, b)
-    blend = table.get("blend_frames", DEFAULT_BLEND_FRAMES)
-    if not _is_int(blend) or blend < 0:
-        raise ConfigError(f"{key}.blend_frames", f"must be a whole number >= 0, got {blend!r}", value=blend)
-    if blend > MAX_BLEND_FRAMES:
-        raise ConfigError(f"{key}.blend_frames", f"must be at most {MAX_BLEND_FRAMES:,} frames, got {blend!r}",
-                          value=blend)
-    name = table.get("name", table["effector"])
-    if not isinstance(name, str) or not name:
-        raise ConfigError(f"{key}.name", f"must be a non-empty string, got {name!r}", value=name)
-    pin = table.get("pin", False)
-    if not isinstance(pin, bool):
-        raise ConfigError(f"{key}.pin", f"must be true or false, got {pin!r}", value=pin)
-    given = [k for k in TARGET_KINDS if (k != "pin" and k in table) or (k == "pin" and pin)]
-    if len(given) != 1:
-        got = ", ".join(given) if given else "none"
+    kinds = [k for k in TARGET_KINDS if (k != "pin" and k in given) or (k == "pin" and given.get("pin"))]
+    if len(kinds) != 1:
+        got = ", ".join(kinds) if kinds else "none"
         raise ConfigError(key, f"needs exactly one of target, target_file, pin = true; got {got}",
                           choices=TARGET_KINDS)
-    kind = given[0]
-    clips = clip_patterns(f"{key}.clips", table.get("clips"))
-    common = dict(index=i, effector=effector, start=start, window=window, kind=kind, blend_frames=int(blend),
-                  name=name, clips=clips)
+    kind = kinds[0]
+    common = dict(index=i, effector=effector, start=start, window=given.get("frames"), kind=kind,
+                  blend_frames=given.get("blend_frames", DEFAULT_BLEND_FRAMES), name=given.get("name", table["effector"]),
+                  clips=given.get("clips"))
     if kind == "target":
-        t = table["target"]
-        if not isinstance(t, (list, tuple)) or len(t) != 3 or not all(_is_number(v) for v in t):
-            raise ConfigError(f"{key}.target", f"must be [x, y, z] in metres, got {t!r}", value=t)
-        t = np.array(t, dtype=np.float64)
-        if not np.all(np.isfinite(t)):
-            raise ConfigError(f"{key}.target", f"must be finite numbers [m], got {table['target']!r}", value=t)
-        return ContactSpec(target=t, **common)
+        return ContactSpec(target=given["target"], **common)
     if kind == "target_file":
-        f = table["target_file"]
-        if not isinstance(f, str) or not f:
-            raise ConfigError(f"{key}.target_file", f"must be a file path, got {f!r}", value=f)
-        path = Path(f)
-        if not path.is_absolute():
-            path = Path(base_dir) / path
+        f = given["target_file"]
+        path = resolve_path(base_dir, f)
         if not path.is_file():
             raise ConfigError(f"{key}.target_file", f"no such file: {path}", value=f)
         frames, targets, lines = read_target_file(path, f"{key}.target_file")
@@ -391,3 +385,6 @@ def resolve_contacts(specs, sk, motion, clip: str = "") -> list[ContactTargets]:
 def contacts_from_config(tables, sk, motion, base_dir: Path, clip: str = "") -> list[ContactTargets]:
     """``[[contacts]]`` -> ContactTargets for one clip; errors name ``contacts[i].key`` (and the clip)."""
     return resolve_contacts(validate_contacts(tables, sk, base_dir), sk, motion, clip)
+
+
+CONTACT_KEYS = keys_of(ContactTable)  # the keys a [[contacts]] entry may hold

@@ -1,7 +1,7 @@
 """The exception hierarchy: one root, a few subclasses that carry their data as fields.
 
-Messages are built from module constants so tests can match them exactly, and the
-fields let a batch report use an error without parsing its text.
+The fields let a batch report use an error without parsing its text; a configuration
+record's messages are declared with its fields (``retarget.settings``).
 """
 
 from __future__ import annotations
@@ -47,6 +47,12 @@ class ConfigError(RetargetError):
         self.message = message
         prefix = f"{Path(self.path).name}: " if self.path else ""
         super().__init__(f"{prefix}{key}: {message}")
+
+    def at(self, path) -> "ConfigError":
+        """This error (key, message, value, choices kept) naming the file ``path``
+        instead (None or "": no file), for ``raise err.at(path) from None`` where a
+        table's check meets the pipeline file it came from."""
+        return type(self)(self.key, self.message, self.value, self.choices, path or None)
 
 
 class SkeletonError(RetargetError):

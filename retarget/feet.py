@@ -61,16 +61,20 @@ leg blended back in and out over ``blend_frames``) and reported ``restored``.
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
 from .contacts import smoothstep_ramp
 from .errors import ConfigError, SkeletonError, choices_text
 from .ik import ContactTargets
+from .ik.config import blended_goal
 from .ranges import MAX_BLEND_FRAMES
+from .settings import (UNKNOWN_KEY_NAMED, Convert, TableForm, above, at_least, at_most, boolean, check_record, finite,
+                       from_table, one_of, rule, setting)
+from .skeleton import AXES, UP_AXIS
 
-UP_AXES = ("x", "y", "z")
 PIN_MODES = ("median", "first")
 POINTS = ("ankle", "toe")
 #: a point's floor is this percentile of its height around the frame (robust to a few low frames)
@@ -85,6 +89,17 @@ STILL_TRAVEL_M = 0.001
 
 def _bad(key, msg, value=None, choices=None):
     return ConfigError(f"feet.{key}", msg, value=value, choices=choices)
+
+
+def _bones(empty: bool = False):
+    """A list of bone names (``empty``: or none)."""
+    return rule(lambda v: not isinstance(v, str) and isinstance(v, (list, tuple)) and (bool(v) or empty)
+                and all(isinstance(b, str) and b for b in v), "must be a list of bone names")
+
+
+def _frames(low: int):
+    """A whole number of frames >= ``low``."""
+    return rule(lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= low, f"must be a whole number >= {low}")
 
 
 @dataclass(frozen=True)
@@ -111,85 +126,42 @@ class FeetConfig:
     floor : lift foot points that are below the ground onto it (:func:`with_contacts`)
     """
 
-    enabled: bool = False
-    feet: tuple = ("ltoes", "rtoes")
-    start: tuple = ("lfemur", "rfemur")
-    ankles: tuple = ("ltibia", "rtibia")
-    height_m: float = 0.05
-    ankle_height_m: float = 0.03
-    speed_mps: float = 0.30
-    floor_window_s: float = 1.0
-    max_spread_m: float = 0.05
-    min_frames: int = 10
-    gap_frames: int = 3
-    blend_frames: int = 5
-    ground_m: float | None = None
-    ground_percentile: float = 0.0
-    up_axis: str = "y"
-    pin: str = "median"
-    floor: bool = True
+    SECTION: ClassVar[str] = "feet"
+    TABLE: ClassVar = TableForm(toml_types=False, not_table="must be a table, got {table!r}", unknown=UNKNOWN_KEY_NAMED)
+
+    enabled: bool = setting(False, boolean())
+    feet: tuple = setting(("ltoes", "rtoes"), _bones(), convert=tuple)
+    start: tuple = setting(("lfemur", "rfemur"), _bones(), convert=tuple)
+    ankles: tuple = setting(("ltibia", "rtibia"), _bones(empty=True), convert=tuple)
+    height_m: float = setting(0.05, finite(), above(0), convert=float)
+    ankle_height_m: float = setting(0.03, finite(), above(0), convert=float)
+    speed_mps: float = setting(0.30, finite(), above(0), convert=float)
+    floor_window_s: float = setting(1.0, finite(), Convert(), at_least(0))
+    max_spread_m: float = setting(0.05, finite(), above(0), convert=float)
+    min_frames: int = setting(10, _frames(1))
+    gap_frames: int = setting(3, _frames(0))
+    # its ramps hold that many weights per plant
+    blend_frames: int = setting(5, _frames(0), at_most(MAX_BLEND_FRAMES, " frames", ","))
+    ground_m: float | None = setting(None, finite(), convert=float)
+    ground_percentile: float = setting(0.0, finite(), Convert(), rule(lambda v: 0 <= v <= 100, "must be in [0, 100]"))
+    up_axis: str = setting(AXES[UP_AXIS], one_of(AXES))
+    pin: str = setting("median", one_of(PIN_MODES))
+    floor: bool = setting(True, boolean())
 
     def __post_init__(self):
-        for key in ("enabled", "floor"):
-            if not isinstance(getattr(self, key), bool):
-                raise _bad(key, f"must be true or false, got {getattr(self, key)!r}", getattr(self, key))
-        for key in ("feet", "start", "ankles"):
-            v = getattr(self, key)
-            if isinstance(v, str) or not isinstance(v, (list, tuple)) or (not v and key != "ankles") or \
-                    not all(isinstance(b, str) and b for b in v):
-                raise _bad(key, f"must be a list of bone names, got {v!r}", v)
-            object.__setattr__(self, key, tuple(v))
+        check_record(self)
         if len(self.start) != len(self.feet):
             raise _bad("start", f"needs one start per foot ({len(self.feet)}: {', '.join(self.feet)}), "
                        f"got {len(self.start)}", self.start)
         if self.ankles and len(self.ankles) != len(self.feet):
             raise _bad("ankles", f"needs one ankle bone per foot ({len(self.feet)}: {', '.join(self.feet)}) "
                        f"or none, got {len(self.ankles)}", self.ankles)
-        for key in ("height_m", "ankle_height_m", "speed_mps", "max_spread_m"):
-            self._number(key, positive=True)
-        self._number("floor_window_s")
-        if self.floor_window_s < 0:
-            raise _bad("floor_window_s", f"must be >= 0, got {self.floor_window_s!r}", self.floor_window_s)
-        for key in ("min_frames", "gap_frames", "blend_frames"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "min_frames" else 0):
-                low = 1 if key == "min_frames" else 0
-                raise _bad(key, f"must be a whole number >= {low}, got {v!r}", v)
-        if self.blend_frames > MAX_BLEND_FRAMES:  # its ramps hold that many weights per plant
-            raise _bad("blend_frames", f"must be at most {MAX_BLEND_FRAMES:,} frames, got {self.blend_frames!r}",
-                       self.blend_frames)
-        if self.ground_m is not None:
-            self._number("ground_m")
-        self._number("ground_percentile")
-        if not 0 <= self.ground_percentile <= 100:
-            raise _bad("ground_percentile", f"must be in [0, 100], got {self.ground_percentile!r}",
-                       self.ground_percentile)
-        if self.up_axis not in UP_AXES:
-            raise _bad("up_axis", f"unknown value {self.up_axis!r}; choices: {', '.join(UP_AXES)}",
-                       self.up_axis, UP_AXES)
-        if self.pin not in PIN_MODES:
-            raise _bad("pin", f"unknown value {self.pin!r}; choices: {', '.join(PIN_MODES)}", self.pin, PIN_MODES)
-
-    def _number(self, key, positive=False):
-        v = getattr(self, key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise _bad(key, f"must be a finite number, got {v!r}", v)
-        if positive and v <= 0:
-            raise _bad(key, f"must be > 0, got {v!r}", v)
-        object.__setattr__(self, key, float(v))
 
     @classmethod
-    def from_table(cls, table: dict | None) -> "FeetConfig":
-        """The ``[feet]`` TOML table -> FeetConfig; unknown keys list the valid ones."""
-        if table is None:
-            return cls()
-        if not isinstance(table, dict):
-            raise ConfigError("feet", f"must be a table, got {table!r}", value=table)
-        valid = tuple(f.name for f in fields(cls))
-        for k in table:
-            if k not in valid:
-                raise _bad(k, f"unknown key {k!r}; valid keys: {', '.join(valid)}", k, valid)
-        return cls(**table)
+    def from_table(cls, table: dict | None, path=None) -> "FeetConfig":
+        """The ``[feet]`` TOML table -> FeetConfig; unknown keys list the valid ones
+        (``path``: the pipeline file, named in any error)."""
+        return cls() if table is None else from_table(cls, table, path)
 
     def for_skeleton(self, sk) -> "FeetConfig":
         """This config with its bones named as ``sk`` names them: CMU names (the defaults)
@@ -223,7 +195,7 @@ class FeetConfig:
 
     @property
     def up(self) -> int:
-        return UP_AXES.index(self.up_axis)
+        return AXES.index(self.up_axis)
 
     @property
     def points(self) -> tuple:
@@ -283,7 +255,7 @@ class FootPlants:
 
     plants: tuple = ()
     ground_m: float = 0.0
-    up_axis: str = "y"
+    up_axis: str = AXES[UP_AXIS]
     points: tuple = POINTS
     point_bones: tuple = ()
     floor: tuple = ()
@@ -300,7 +272,7 @@ class FootPlants:
 
     @property
     def up(self) -> int:
-        return UP_AXES.index(self.up_axis)
+        return AXES.index(self.up_axis)
 
 
 # -------------------------------------------------------------------------- detection
@@ -660,7 +632,7 @@ def hold(sk, motion, plants: FootPlants, config: FeetConfig, ends=None) -> FootP
             chain = sk.chain(p.start, p.bone)
             reach = REACH_FRACTION * float(np.sum(sk.length[chain])) * mpu
             p_in = end[c.frames, point_bones.index(sk.bone(p.bone))]
-            goal = p_in + c.weights()[:, None] * (c.target - p_in)
+            goal = blended_goal(p_in, c.weights(), c.target)
             base = start[c.frames, chain_starts.index(chain[0])]
             dist = np.linalg.norm(goal - base, axis=1)
             # no further than the input point is never asks the leg to stretch more than it does

@@ -68,7 +68,9 @@ def dof_table(sk: Skeleton) -> tuple:
     return cached
 
 
-def _plan(sk: Skeleton) -> _Plan:
+def fk_plan(sk: Skeleton) -> _Plan:
+    """The skeleton's constant FK terms (cached on it): one plan serves this module's FK
+    and every IK problem's chain FK (``ik.chains.build_problem`` takes its rows)."""
     cached = sk.__dict__.get("_fk_plan")
     if cached is not None:
         return cached
@@ -142,7 +144,7 @@ def forward_kinematics(
     if angles.ndim != 3 or angles.shape[1:] != (J, 3) or root.shape != (angles.shape[0], 3):
         raise ValueError(f"expected root (T, 3) and angles (T, {J}, 3); got {root.shape} and {angles.shape}")
     T = angles.shape[0]
-    plan = _plan(sk)
+    plan = fk_plan(sk)
     table = dof_table(sk)
     if table:
         bj, ax = np.array(table).T

@@ -7,12 +7,18 @@ work on bytes with numpy, a few dozen array operations per call whatever the cou
 - :func:`parse_decimals` reads tokens given as ``(start, length)`` into a byte buffer.
   A token that is a plain decimal (``[+-]digits[.digits][e[+-]digits]``) gets exactly
   ``float(token)``; anything else (``inf``, ``1_000``, Unicode digits, garbage) is
-  flagged for the caller, whose slower parser then decides what it means.
+  flagged for the caller, whose slower parser then decides what it means. Tokens of at
+  most 8 bytes without exponent are read one word each (most of a capture), a sign and 8
+  bytes (``-0.395121``) and C's ``3.64024e-015`` (such a mantissa, a short exponent) from
+  the same word reader; the rest by a general reader of three words.
 - :func:`shortest_pieces` writes each value as ``repr(value)`` would: the shortest digits
   that read back to the same float64 (nearest of them, ties to even), ``1e-05`` /
   ``0.0001`` / ``123.0`` layout.
 - :func:`gather_ranges` concatenates byte ranges of a buffer, the glue both use to
-  build whole files without Python strings per value.
+  build whole files without Python strings per value; :func:`splice` replaces some
+  token ranges of a text (the writers' changed values) through it.
+- :func:`preimage` finds the float64 a writer puts in a file so that the reader's
+  conversion (degrees to radians, OFFSET plus translation) gives back a value exactly.
 
 Both conversions are exact by construction, not by tolerance. Parsing uses Clinger's
 fast path (a mantissa below 2**53 times an exactly representable power of ten is one
@@ -47,24 +53,35 @@ _POW10_I = np.array([10 ** k for k in range(19)], dtype=np.int64)
 PAD = 32
 
 
-def preimage(forward, target: np.ndarray, guess: np.ndarray, ulps: int = 4) -> np.ndarray:
-    """float64 values ``c`` with ``forward(c) == target`` where one lies within ``ulps``
-    steps of ``guess`` on either side (else ``guess``): the values a writer puts in a
-    file so that the reader's conversion ``forward`` gives back exactly ``target``.
+def preimage(forward, target: np.ndarray, guess: np.ndarray, ulps: int = 4, args: tuple = ()) -> np.ndarray:
+    """float64 values ``c`` with ``forward(c, *args) == target`` where one lies within
+    ``ulps`` steps of ``guess`` on either side (else ``guess``): the values a writer puts in
+    a file so that the reader's conversion ``forward`` gives back exactly ``target``.
 
-    forward : elementwise float64 function (e.g. ``np.deg2rad``); target, guess : same shape
+    forward : elementwise float64 function (e.g. ``np.deg2rad``); target, guess and each of
+    ``args`` (further operands of ``forward``, e.g. a base it subtracts) : same shape
     """
-    c = np.array(guess, dtype=np.float64)
-    bad = forward(c) != target
+    c = np.array(guess, dtype=np.float64, order="C")
+    flat = c.reshape(-1)  # a view: C order
+    want = np.broadcast_to(target, c.shape).reshape(-1)
+    args = tuple(np.broadcast_to(a, c.shape).reshape(-1) for a in args)
+    miss = np.flatnonzero(forward(flat, *args) != want)
+    if not miss.size:
+        return c
+    # only the misses are searched (a few percent of the values): forward is elementwise
+    want = want[miss]
+    args = tuple(a[miss] for a in args)
     for direction in (np.inf, -np.inf):
-        cand = c.copy()
+        cand = flat[miss]
         for _ in range(ulps):
-            if not bad.any():
+            if not miss.size:
                 return c
             cand = np.nextafter(cand, direction)
-            hit = bad & (forward(cand) == target)
-            c[hit] = cand[hit]
-            bad &= ~hit
+            hit = forward(cand, *args) == want
+            flat[miss[hit]] = cand[hit]
+            keep = ~hit
+            miss, want, cand = miss[keep], want[keep], cand[keep]
+            args = tuple(a[keep] for a in args)
     return c
 
 
@@ -99,6 +116,25 @@ def gather_ranges(pool: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> 
     idx = np.repeat((starts - (ends - lengths)).astype(itype), lengths)
     idx += np.arange(total, dtype=itype)
     return pool[idx]
+
+
+def splice(text: np.ndarray, start: np.ndarray, end: np.ndarray, pieces: "Pieces") -> np.ndarray:
+    """``text`` with the byte ranges ``[start[i], end[i])`` replaced by the texts of
+    ``pieces`` (value i by text i), in one gather; the bytes between the ranges are copied
+    as runs, so the work grows with the number of ranges replaced, not of the text's values.
+
+    text : (B,) uint8; start, end : (n,) int, ascending and disjoint
+    """
+    n = len(start)
+    piece_start = np.empty((n + 1, 3), np.int64)
+    piece_len = np.zeros((n + 1, 3), np.int64)
+    run_from = np.concatenate([[0], end])  # the text from the end of the last range replaced
+    piece_start[:, 0] = run_from
+    piece_len[:, 0] = np.append(start, len(text)) - run_from
+    piece_start[:n, 1:] = pieces.start + len(text)
+    piece_len[:n, 1:] = pieces.length
+    pool = np.concatenate([text, pieces.pool])
+    return gather_ranges(pool, piece_start.ravel(), piece_len.ravel())
 
 
 # ----------------------------------------------------------------------------- wide integers
@@ -230,6 +266,17 @@ def parse_decimals(buf: np.ndarray, start: np.ndarray, length: np.ndarray) -> tu
         v, ok = _parse_short(words[s], n)
         values[b: b + _BLOCK], plain[b: b + _BLOCK] = v, ok
     rest = np.flatnonzero(~plain)
+    nine = rest[length[rest] == 9]  # a sign and 8 bytes: "-0.395121"
+    if nine.size:
+        m, frac, _, negative, ok = _signed_parts(buf, start[nine], length[nine])
+        v = m.astype(np.float64) / _POW10_F[frac]
+        values[nine[ok]], plain[nine[ok]] = np.where(negative, -v, v)[ok], True
+        rest = np.flatnonzero(~plain)
+    short_e = rest[length[rest] <= 17]  # C's "3.64024e-015": two short parts
+    if short_e.size:
+        v, ok = _parse_exponent_short(buf, start[short_e], length[short_e])
+        values[short_e[ok]], plain[short_e[ok]] = v[ok], True
+        rest = np.flatnonzero(~plain)
     fits = length[rest] <= 24
     i = rest[fits]
     if i.size:
@@ -246,71 +293,109 @@ _BLOCK = 8192
 
 @functools.lru_cache(maxsize=1)
 def _short_tables():
-    """Per (hole lanes, length) of an 8-byte token: what the non-digit lanes may be.
+    """Per key of an 8-byte token: what its non-digit lanes may be, and where its digits are.
 
     A token of length n <= 8 is [sign] digits [. digits]: lane 0 may be a sign, one lane a
-    dot. Key = the 8-bit mask of non-digit lanes | n << 8. Tables: whether the shape is
-    valid, the lane mask of the dot, of a sign, the fraction digit count, and the masks
-    that drop the dot lane (digits before it move up one lane).
+    dot. Key = the 8-bit mask of non-digit lanes | min(n, 9) << 8 | (lane 0 is '+' or '-')
+    << 12 (n = 9: longer than a word, never valid). Tables: whether the shape is valid, the
+    lane mask of the dot, the fraction digit count, and the digit lanes before and after
+    the dot (those before it move up one lane to close its gap; a sign lane is neither).
     """
-    size = 9 << 8
+    size = 1 << 13
     valid = np.zeros(size, bool)
     dot_at = np.zeros(size, np.uint64)
-    sign_at = np.zeros(size, np.uint64)
     frac = np.zeros(size, np.int64)
     low = np.zeros(size, np.uint64)
-    high = np.full(size, ~U64(0), np.uint64)
+    high = np.zeros(size, np.uint64)
+    lane = lambda i, j: (1 << (8 * j)) - (1 << (8 * i))  # noqa: E731  (lanes i..j-1)
     for n in range(1, 9):
         lanes = (1 << n) - 1
         for holes in range(256):
-            if holes & ~lanes:
-                continue
-            for sign in (0, 1):  # a hole in lane 0 alone: the sign reading ("-5") overwrites ".5"
+            if holes & ~lanes or not lanes & ~holes:
+                continue  # beyond the token, or no digit
+            for sign in (0, 1):
                 if sign and not holes & 1:
                     continue
                 rest = holes & ~1 if sign else holes
-                if rest & (rest - 1) or not lanes & ~holes:
-                    continue  # more than one dot, or no digit
-                key = holes | n << 8
+                if rest & (rest - 1):
+                    continue  # more than one dot (or a second sign)
+                key = holes | n << 8 | sign << 12
                 valid[key] = True
-                sign_at[key] = 0xFF if sign else 0
                 if rest:
                     k = rest.bit_length() - 1
                     dot_at[key] = 0xFF << (8 * k)
                     frac[key] = n - 1 - k
-                    low[key] = (1 << (8 * k)) - 1
-                    high[key] = ~U64((1 << (8 * (k + 1))) - 1)
+                    low[key] = lane(sign, k)
+                    high[key] = lane(k + 1, n)
                 else:
-                    dot_at[key], frac[key], low[key], high[key] = 0, 0, 0, ~U64(0)
-    # ".5" so fails the sign check and goes to the general reader.
-    return valid, dot_at, sign_at, frac, low, high
+                    high[key] = lane(sign, n)
+    return valid, dot_at, frac, low, high
 
 
-_KEEP = np.array([(1 << (8 * n)) - 1 for n in range(9)], dtype=np.uint64)
-_ALIGN = np.array([8 * (8 - n) for n in range(9)], dtype=np.uint64)
+_KEEP = np.array([(1 << (8 * n)) - 1 for n in range(9)] + [2**64 - 1], dtype=np.uint64)
+_ALIGN = np.array([8 * (8 - n) for n in range(9)] + [0], dtype=np.uint64)
+_BEFORE_DOT = (np.arange(23)[None, :] < np.arange(23)[:, None]).astype(np.uint8)  # [dot column, column]
 
 
 def _parse_short(w: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tokens of <= 8 bytes without exponent (``[+-]digits[.digits]``), one word each."""
-    valid, dot_at, sign_at, frac, low, high = _short_tables()
-    n = np.minimum(length, 8)
-    keep = _KEEP[n]
-    t = (w ^ (U64(0x30) * _ONES)) & keep  # digit lanes now hold 0..9
-    hole = ((((t & _LOW7) + U64(0x76) * _ONES) | t) & _HIGH) & keep  # lanes >= 10: not digits
-    key = (_lane_bits(hole) | (n.astype(U64) << U64(8))).astype(np.intp)
-    ok = valid[key] & (length <= 8)
-    # the holes must be what the shape says: a dot, and a sign in lane 0
-    d = dot_at[key]
-    sg = sign_at[key]
+    m, frac, _, negative, ok = _short_parts(w, length)
+    value = m.astype(np.float64) / _POW10_F[frac]  # m < 10**8, 10**frac exact: one rounding, as float()
+    return np.where(negative, -value, value), ok
+
+
+def _short_parts(w: np.ndarray, length: np.ndarray) -> tuple:
+    """The parts of tokens of <= 8 bytes ``[+-]digits[.digits]`` read from their words.
+
+    w : (N,) uint64, the 8 bytes from each token's start; length : (N,) int
+    returns : digits m (N,) uint64 (< 10**8), fraction digits (N,) int64, whether there is
+        a dot, whether the sign is '-', and ok (the shape is that, length <= 8)
+    """
+    valid, dot_at, frac, low, high = _short_tables()
+    n = np.minimum(length, 9)
+    t = (w ^ (U64(0x30) * _ONES)) & _KEEP[n]  # digit lanes now hold 0..9, lanes past the token 0
+    hole = (((t & _LOW7) + U64(0x76) * _ONES) | t) & _HIGH  # lanes >= 10: not digits
     lane0 = w & U64(0xFF)
-    is_sign = (lane0 == U64(0x2D)) | (lane0 == U64(0x2B))
-    dot_ok = (w & d) == (U64(0x2E) * _ONES & d)
-    ok &= dot_ok & ((sg == U64(0)) | is_sign)
-    v = t & ~((hole >> U64(7)) * U64(0xFF))
-    v = ((v & low[key]) << U64(8)) | (v & high[key])  # close the dot's gap
-    p = _eight_digits(v << _ALIGN[n]).astype(np.float64)
-    value = p / _POW10_F[frac[key]]
-    return np.where(lane0 == U64(0x2D), -value, value), ok
+    negative = lane0 == U64(0x2D)
+    sign = negative | (lane0 == U64(0x2B))
+    key = (_lane_bits(hole) | (n.astype(U64) << U64(8)) | (sign.astype(U64) << U64(12))).view(np.int64)
+    d = dot_at[key]
+    ok = valid[key] & ((w & d) == (U64(0x2E) * _ONES & d))  # the dot lane holds a dot
+    v = ((t & low[key]) << U64(8)) | (t & high[key])  # the digits, the dot's gap closed
+    return _eight_digits(v << _ALIGN[n]), frac[key], d != U64(0), negative, ok
+
+
+def _signed_parts(buf: np.ndarray, start: np.ndarray, length: np.ndarray) -> tuple:
+    """:func:`_short_parts` of tokens read from ``buf``, a sign and 8 more bytes included
+    (``-0.395121``): the word then starts after the sign."""
+    first = buf[start]
+    sign = (first == 0x2D) | (first == 0x2B)
+    skip = sign & (length == 9)
+    m, frac, dot, negative, ok = _short_parts(_words(buf)[start + skip], length - skip)
+    after = buf[start + skip]
+    ok &= ~(skip & ((after == 0x2D) | (after == 0x2B)))  # one sign at most
+    return m, frac, dot, np.where(skip, first == 0x2D, negative), ok
+
+
+def _parse_exponent_short(buf: np.ndarray, start: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tokens ``mantissa (e|E) exponent`` whose mantissa is a :func:`_short_parts` token
+    and whose exponent is ``[+-]digits`` of <= 7 bytes (C's ``3.64024e-015``): values and
+    whether they are proven exact (others go to the general reader)."""
+    words = _words(buf)
+    tail = words[start + length - 8]  # right-aligned: the exponent's last digit in lane 7
+    inside = ~(_KEEP[np.clip(8 - length, 0, 8)])  # lanes of the token (the last min(len, 8) bytes)
+    e_bits = _lane_bits(_lane_eq(tail | (_ONES * U64(0x20)), 0x65) & inside & _HIGH)
+    one_e = (e_bits != U64(0)) & ((e_bits & (e_bits - U64(1))) == U64(0))
+    lane = _single_bit_index(e_bits)
+    r = 7 - lane  # exponent bytes after the e
+    mlen = length - r - 1
+    ok = one_e & (r >= 1) & (mlen >= 1) & (mlen <= 9)
+    m, frac, _, negative, ok_m = _signed_parts(buf, start, np.where(ok, mlen, 1))
+    e, e_frac, e_dot, e_neg, ok_e = _short_parts(words[start + np.where(ok, mlen + 1, 0)], np.where(ok, r, 1))
+    ok &= ok_m & ok_e & ~e_dot
+    q = np.where(e_neg, -e.astype(np.int64), e.astype(np.int64)) - frac
+    mag, exact = _scale(m, q, ok)
+    return np.where(negative, -mag, mag), ok & exact
 
 
 _PLAIN = re.compile(rb"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
@@ -520,8 +605,9 @@ def _bounds(M, E, small_gap, n):
     nn = np.clip(n, 0, _MAX_POW5)
     s = np.clip(s, 1, 189)
     two = (nn <= 22) & (s < 64)
-    if two.all():
-        parts = [(slice(None), _bounds_two(M, small_gap, nn, s))]
+    if two.all():  # values from ~1e-6 up: most
+        fv, v_zero, fu, u_zero, fl, l_zero, half, fits = _bounds_two(M, small_gap, nn, s)
+        return ok & fits, (fv, v_zero), (fu, u_zero), (fl, l_zero), half
     else:
         i, j = np.flatnonzero(two), np.flatnonzero(~two)
         parts = [(i, _bounds_two(M[i], small_gap[i], nn[i], s[i])), (j, _bounds_wide(M[j], small_gap[j], nn[j], s[j]))]
@@ -535,17 +621,27 @@ def _bounds(M, E, small_gap, n):
 
 
 def _bounds_two(M, small_gap, n, s):
-    """:func:`_bounds` with 4M * 5**n < 2**107 and the cut in the low word (s < 64)."""
+    """:func:`_bounds` with 4M * 5**n < 2**107 and the cut in the low word (s < 64).
+
+    With P = 4M * 5**n = fv * 2**s + r (r < 2**s < 2**63), the ends P + 2 * 5**n and
+    P - 5**n or P - 2 * 5**n (< 2**53 from P) differ from fv * 2**s by r + 2 * 5**n and
+    r - step, which fit one word: the bounds are fv plus those shifted right by s.
+    """
     h, l = _mul_64x64(U64(4) * M, _POW5_LO[n])
-    step = np.where(small_gap, _POW5_LO[n], _POW5_2LO[n])
-    lu = l + _POW5_2LO[n]
-    hu = h + (lu < l).astype(U64)
-    ll = l - step
-    hl = h - (ll > l).astype(U64)
-    fu, fits_u, u_zero = _shift_right_2(hu, lu, s)
-    fl, _, l_zero = _shift_right_2(hl, ll, s)
-    f2, fits2, below2 = _shift_right_2(h, l, s - 1)  # floor(2B): its last bit is frac(B) >= 1/2
-    return _finish_bounds(fu, u_zero, fl, l_zero, f2, below2, fits_u & fits2)
+    su = s.astype(U64)
+    fv = (l >> su) | ((h << (U64(63) - su)) << U64(1))  # h << (64 - s), with s < 64
+    fits = (h >> su) == U64(0)
+    low_bits = (U64(1) << su) - U64(1)
+    r = l & low_bits
+    up = r + _POW5_2LO[n]
+    down = r.view(np.int64) - np.where(small_gap, _POW5_LO[n], _POW5_2LO[n]).view(np.int64)
+    fu = fv + (up >> su)
+    fl = fv + (down >> s).view(U64)  # an arithmetic shift: floor for a negative difference
+    u_zero = (up & low_bits) == U64(0)
+    l_zero = (down & low_bits.view(np.int64)) == 0
+    half_way = U64(1) << (su - U64(1))
+    half = np.where(r < half_way, -1, np.where(r == half_way, 0, 1))
+    return fv, r == U64(0), fu, u_zero, fl, l_zero, half, fits
 
 
 def _bounds_wide(M, small_gap, n, s):
@@ -575,7 +671,8 @@ def _shortest_digits(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
     x : (N,) float64 > 0
     returns : D (N,) int64 without trailing zeros, exponent q (N,) with value D * 10**q,
-        and ok (N,) bool (False: outside [~1e-39, ~1e16] or subnormal: use repr)
+        its digit count (N,), and ok (N,) bool (False: outside [~1e-39, ~1e16] or
+        subnormal: use repr)
     """
     bits = x.view(np.uint64)
     frac = bits & U64(2**52 - 1)
@@ -598,25 +695,40 @@ def _shortest_digits(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     fv, fu, fl = fv.astype(np.int64), fu.astype(np.int64), fl.astype(np.int64)
     U = fu - (u_zero & ~inclusive)
     L = fl + (~l_zero | ~inclusive)
-    # The most trailing zeros any integer in [L, U] has: that many digits can go.
-    j = np.zeros(len(x), np.int64)
-    alive = ok.copy()
-    for k in range(1, 18):
-        p = _POW10_I[k]
-        alive &= (U // p) * p >= L
-        if not alive.any():
-            break
-        j[alive] = k
-    p = _POW10_I[j]
-    lo = (fv // p) * p
-    hi = lo + p
-    # The nearer of lo <= B < hi to B = fv + frac: sign of (2 fv - lo - hi) + 2 frac.
-    delta = 2 * fv - lo - hi
-    side = np.select([delta <= -2, delta >= 1, delta == -1], [-1, 1, half], np.where(v_zero, 0, 1))
-    pick = np.where((side < 0) | ((side == 0) & ((lo // p) % 2 == 0)), lo, hi)
-    pick = np.where(pick < L, hi, np.where(pick > U, lo, pick))
-    D = np.where(ok, pick // p, 0)
-    return D, j - n, ok
+    # The most trailing zeros any integer in [L, U] has: that many digits can go. The
+    # interval is at most ~23 wide (an ulp of x times 10**n < 1e17 / 2**52), so it holds
+    # at most one multiple of 100, C: with one, C (its trailing zeros) is the answer;
+    # else the nearest multiple of 10 in it, else the nearest integer (ties to even).
+    ok &= (U - L) < 100
+    C = (U // 100) * 100
+    two = ok & (C >= L)
+    r10 = fv - (fv // 10) * 10
+    lo1 = fv - r10
+    # up when B = fv + frac is past lo1 + 5, or on it with lo1 / 10 odd (ties to even)
+    up1 = (r10 > 5) | ((r10 == 5) & (~v_zero | ((lo1 // 10) & 1 == 1)))
+    pick1 = lo1 + 10 * up1
+    # into [L, U]: L <= fv + 1 <= lo1 + 10 and lo1 <= fv <= U, so only lo1 can be below, lo1 + 10 above
+    pick1 += 10 * (pick1 < L) - 10 * (pick1 > U)
+    one = ok & ~two & ((U // 10) * 10 >= L)
+    pick0 = np.clip(fv + ((half > 0) | ((half == 0) & (fv & 1 == 1))), L, U)
+    D = np.where(one, pick1 // 10, pick0)
+    j = one.astype(np.int64)
+    # every pick lies in [1e16, 1e17] (L <= fv, 1e16 <= fv <= U < 1e17 + 23, and both are
+    # multiples of 100): 17 digits, 18 for 1e17, less the ones dropped
+    top = np.where(one, pick1, pick0) == 10**17
+    if two.any():
+        i = np.flatnonzero(two)
+        c = C[i] // 100
+        tz = np.full(len(i), 2, np.int64)
+        for k in (8, 4, 2, 1):  # trailing zeros of c (< 10**15) in four halvings
+            p = _POW10_I[k]
+            q = c // p
+            z = q * p == c
+            c = np.where(z, q, c)
+            tz += z * k
+        D[i], j[i] = c, tz
+        top[i] = C[i] == 10**17
+    return np.where(ok, D, 0), j - n, np.where(ok, 17 + top - j, 1), ok
 
 
 class Pieces:
@@ -656,43 +768,42 @@ def shortest_pieces(x: np.ndarray) -> Pieces:
 def _shortest_block(x: np.ndarray) -> Pieces:
     """``repr(v)`` of every finite float64, as :class:`Pieces`.
 
-    Each value gets a 40-byte row ``[-] integer digits . fraction digits``, the integer
-    part right-aligned before the dot and the fraction left-aligned after it, so that a
-    text is one contiguous range of its row; scientific notation (one integer digit)
-    adds the exponent (``e-05``, ``e+16``) as a second range, and values below 0.01
-    are ``-0.000`` prefixes followed by their digits.
+    Each value gets a 23-byte row: the digits of one integer S right-aligned behind two
+    '0's, with a dot put in before the last f of them, so that a text is one contiguous
+    range of its row: ``28.0191`` (S = 280191, f = 4), ``0.0125`` (S = 125, f = 4: the
+    leading '0's are the row's), ``1250.0`` (S = 12500, f = 1), ``1.2345`` of
+    ``1.2345e-05`` (f = 4; the exponent is a second range, from 5-byte rows after the
+    value rows) and ``1`` of ``1e+16`` (f = 0: no dot). A '-' goes before the range.
     """
     N = len(x)
     a = np.abs(x)
     zero = a == 0
-    D, q, ok = _shortest_digits(np.where(zero, 1.0, a))
+    D, q, nd, ok = _shortest_digits(np.where(zero, 1.0, a))
     ok &= ~zero
-    nd = digit_count(D)
+    nd = np.where(ok, nd, 1)
     x10 = q + nd - 1  # the exponent of scientific notation
     sci = ok & ((x10 < -4) | (x10 >= 16))
-    small = ok & ~sci & (x10 < 0)  # 0.0125: "0." + zeros + digits
-    whole = ok & ~sci & (q >= 0)  # 1250.0
-    # Row contents: integer part I, fraction F with f digits (f >= 1 in fixed notation).
-    f = np.select([sci, whole, small], [nd - 1, 1, 0], -q)
-    f = np.where(ok, f, 1)
-    p = _POW10_I[np.clip(np.where(sci, nd - 1, -q), 0, 18)]
-    I = np.select([whole, small, ok], [D * _POW10_I[np.clip(q, 0, 18)], D, D // p], 0)
-    F = np.where(ok & ~whole & ~small, D - (D // p) * p, 0)
-    F = F * _POW10_I[np.clip(17 - f, 0, 17)]  # left-aligned: 17 digits (f <= 16 here)
-    rows = np.empty((N, 40), np.uint8)
-    rows[:, :20] = digits_text(I)
-    rows[:, 20] = 46  # '.'
-    rows[:, 21:38] = digits_text(F)[:, 3:]
-    rows[:, 38:] = 0
-    nI = digit_count(I)
+    whole = ok & ~sci & (q >= 0)  # 1250.0: the digits of 12500, one after the dot
+    S = np.where(whole, D * _POW10_I[np.clip(q + 1, 0, 18)], np.where(ok, D, 0))  # zero: "0.0"
+    f = np.where(sci, nd - 1, np.where(whole, 1, np.where(ok, -q, 1)))  # digits after the dot
+    n_int = np.maximum(np.where(whole, nd + q + 1, np.where(ok, nd, 1)) - f, 1)  # before it (0.0125: the '0')
+    dot = 22 - f  # the dot's column
+    text = np.full((N, 22), 48, np.uint8)
+    text[:, 2:] = digits_text(S)
+    before = np.empty((N, 23), np.uint8)
+    before[:, :22], before[:, 22] = text, 48
+    after = np.empty((N, 23), np.uint8)
+    after[:, 1:], after[:, 0] = text, 48
+    # the digits after the dot move right one column (uint8 arithmetic wraps: exact)
+    rows = after + (before - after) * _BEFORE_DOT[dot]
+    rows[np.arange(N), dot] = 46
     negative = np.signbit(x)
-    lead = 19 - nI  # the column before the integer digits: '-' goes there
-    rows[np.flatnonzero(negative), lead[negative]] = 45
-    row0 = np.arange(N, dtype=np.int64) * 40
+    lead = dot - n_int  # the text's first column (without the sign)
+    rows[np.flatnonzero(negative), lead[negative] - 1] = 45
     start = np.zeros((N, 2), np.int64)
     length = np.zeros((N, 2), np.int64)
-    start[:, 0] = row0 + lead + ~negative
-    length[:, 0] = negative + nI + np.where(sci & (nd == 1), 0, 1 + f)  # "1e-05": no dot
+    start[:, 0] = np.arange(N, dtype=np.int64) * 23 + lead - negative
+    length[:, 0] = negative + n_int + np.where(f > 0, 1 + f, 0)  # "1e-05": no dot
     # Exponents "e-05" / "e+123", right-aligned in 5-byte rows after the value rows.
     si = np.flatnonzero(sci)
     ex = np.abs(x10[si])
@@ -701,17 +812,10 @@ def _shortest_block(x: np.ndarray) -> Pieces:
     exp_rows = np.stack([np.where(three, 101, 0), np.where(three, sign_char, 101),
                          np.where(three, 48 + ex // 100, sign_char), 48 + (ex // 10) % 10, 48 + ex % 10],
                         axis=1).astype(np.uint8)
-    consts = np.frombuffer(b"-0.000", np.uint8)
     e0 = rows.size
-    c0 = e0 + exp_rows.size
     start[si, 1] = e0 + np.arange(len(si), dtype=np.int64) * 5 + ~three
     length[si, 1] = 4 + three
-    # Small values: the prefix "-0.000"[...] then the digits of D (held as I).
-    start[:, 0] = np.where(small, c0 + ~negative, start[:, 0])
-    length[:, 0] = np.where(small, negative + 2 + (-x10 - 1), length[:, 0])
-    start[:, 1] = np.where(small, row0 + 20 - nd, start[:, 1])
-    length[:, 1] = np.where(small, nd, length[:, 1])
-    pool = np.concatenate([rows.ravel(), exp_rows.ravel(), consts])
+    pool = np.concatenate([rows.ravel(), exp_rows.ravel()])
     slow = np.flatnonzero(~ok & ~zero)
     if slow.size:  # outside the fast range: Python's repr, appended to the pool
         texts = [repr(v).encode() for v in x[slow].tolist()]

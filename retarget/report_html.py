@@ -23,7 +23,7 @@ from urllib.parse import quote
 import numpy as np
 
 from . import svgplot
-from .acclaim import atomic_write_text
+from .atomic import atomic_write_text
 from .errors import ConfigError, ParseError
 
 INDEX_NAME = "index.html"

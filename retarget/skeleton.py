@@ -17,6 +17,11 @@ ROTATION_DOFS = ("rx", "ry", "rz")
 TRANSLATION_DOFS = ("tx", "ty", "tz")
 ALL_DOFS = ROTATION_DOFS + TRANSLATION_DOFS + ("l",)
 INCHES_TO_METRES = 0.0254
+#: The world's axes by the names a pipeline file uses (``[feet] up_axis = "y"``).
+AXES = ("x", "y", "z")
+#: The world's up axis (index into AXES): the ASF/AMC world is Y up (CMU), the floor is
+#: the plane y = ground. Every module that needs "up" takes it from here.
+UP_AXIS = 1
 
 
 def _frozen(a, dtype=np.float64) -> np.ndarray:

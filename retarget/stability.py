@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from .errors import ConfigError
 from .ik import continuity
+from .settings import check_record, one_of, positive, setting
 from .skeleton import Motion
 
 ROLLBACKS = ("continuous", "original", "previous")
@@ -28,18 +29,13 @@ class StabilityConfig:
     max_jump_deg : [deg] largest allowed change of any dof from the previous output frame
     """
 
-    rollback: str = "continuous"
-    max_jump_deg: float = 30.0
+    SECTION: ClassVar[str] = "stability"
+
+    rollback: str = setting("continuous", one_of(ROLLBACKS))
+    max_jump_deg: float = setting(30.0, positive())
 
     def __post_init__(self):
-        if self.rollback not in ROLLBACKS:
-            raise ConfigError(
-                "stability.rollback", f"unknown value {self.rollback!r}; choices: {', '.join(ROLLBACKS)}",
-                value=self.rollback, choices=ROLLBACKS,
-            )
-        v = self.max_jump_deg
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-            raise ConfigError("stability.max_jump_deg", f"must be a number > 0, got {v!r}", value=v)
+        check_record(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,7 +53,7 @@ class Checked:
     max_added_step_m : [m] largest step of the final motion beyond what its goals ask
         (:func:`retarget.ik.continuity.max_added_step`)
     contact_errors_m : [(K_c,) [m] per contact] the final motion's error on each of the
-        contact's frames (``ik.per_contact_errors``, measured with ``error_m``), or None
+        contact's frames (``ik.contact_errors(...).per_contact``, measured with ``error_m``), or None
     """
 
     motion: Motion
@@ -87,8 +83,9 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
     pose (``original``) or the last output frame (``previous``). Frames without an
     active contact are the input (status "free").
     """
+    from .ik.activity import activity
     from .ik.limits import allowed_range, column_limits, violations
-    from .ik.solve import activity, active_clearance, contact_error_parts
+    from .ik.metrics import active_clearance, contact_errors
 
     contacts, obstacles = list(contacts), list(obstacles)
     T = original.n_frames
@@ -105,7 +102,7 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
             reasons[t].append(text(t))
 
     flag(~finite, lambda t: "non-finite values")
-    err, per_contact = contact_error_parts(sk, original, cand, contacts)
+    err, per_contact = contact_errors(sk, original, cand, contacts)
     err_bad = ~(err <= solver.epsilon)
     flag(err_bad, lambda t: f"error {_fmt(err[t])} m > epsilon {_fmt(solver.epsilon)} m")
     # Limits: the chain dofs of the contacts active on each frame.
@@ -137,11 +134,11 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
     moved[1:] = np.abs(np.diff(original.angles[:, vb, va], axis=0))
     if stability.rollback == "continuous":
         bounds = (lo, hi) if len(var) else None
-        clear_at = None
-        if obstacles and contacts:
-            def clear_at(angles, frames):
-                return active_clearance(sk, original.take(frames).with_changes(angles=angles[frames]), contacts,
-                                        obstacles, act.take(frames))
+        def clearance_at(angles, frames):
+            return active_clearance(sk, original.take(frames).with_changes(angles=angles[frames]), contacts,
+                                    obstacles, act.take(frames))
+
+        clear_at = clearance_at if obstacles and contacts else None
         steps = solution.steps if finite.all() else None
         if steps is None or steps.original is not original:
             steps = continuity.Steps(sk, original, contacts, safe)
@@ -158,7 +155,7 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
     if _same_pose(final, cand):  # nothing rolled back: the candidate's figures are the final motion's
         err_final, clr_final = err, clr
     else:
-        err_final, per_contact = contact_error_parts(sk, original, final, contacts)
+        err_final, per_contact = contact_errors(sk, original, final, contacts)
         clr_final = active_clearance(sk, final, contacts, obstacles, act) if obstacles and contacts else np.full(T, np.inf)
     n_viol = int(limit_mask(out).sum()) if len(var) else 0
     iterations = np.asarray(solution.iterations).copy()
@@ -255,7 +252,7 @@ def _continuous(steps, safe, static_ok, active, dofs, moved, max_jump, bounds, r
     solver's own solution did there. A step the solution itself takes is not the
     fallback's doing: a forearm swings further than the hand it places, a bone moving
     round an obstacle moves faster than the input; jumps between IK branches are the
-    solver's to avoid (retarget.ik.solve). Of two kept frames the one in the shorter run of kept frames goes;
+    solver's to avoid (retarget.ik.passes). Of two kept frames the one in the shorter run of kept frames goes;
     next to a fallback frame the kept one goes (the fallback then spans more frames);
     between two fallback frames, the kept frames bounding that fallback stretch go.
 

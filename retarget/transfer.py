@@ -6,7 +6,8 @@ The math (docs/retarget.md has the derivation):
   is ``L = C M C^T`` (``W_b = W_parent @ L_b``). The target bone gets the same ``L``:
   ``M_t = C_t^T L C_t``, decomposed into the target bone's own dofs (exact Euler
   decomposition with all three dofs; the least-squares rotation over the available dofs
-  otherwise). A target bone whose source skips bones gets the product of their ``L``.
+  otherwise; the decompositions are in ``rotations.py``). A target bone whose source
+  skips bones gets the product of their ``L``.
 - The root keeps its world rotation: ``M_t = C_t,root^T C_s,root M_s``.
 - Skeletons in different rest poses (a T-pose rig against CMU's splayed legs) are
   aligned by world bone direction instead (``rest_pose``, :func:`rest_alignment`):
@@ -16,24 +17,31 @@ The math (docs/retarget.md has the derivation):
   default the ratio of standing leg lengths (rest-pose root height above the feet, in
   metres), so root height and stride follow the target's legs.
 
-:func:`retarget_clip` adds the contact step: foot plants detected on the *source*
-motion, moved to the target's scaled world, solved with IK on the target skeleton.
+:func:`retarget_clip` is the one retargeting path (the pipeline's load stage): the
+transfer, plus the foot plants detected on the *source* clip, moved to the target's
+scaled world, and the report. Solving them on the target is the IK's job (the
+pipeline's solve stage, or ``retarget.ik.solve`` from Python).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, NamedTuple, Sequence
+from typing import TYPE_CHECKING, ClassVar, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
 from .errors import ConfigError, choices_text
 from .ranges import METRES_PER_UNIT_RANGE
-from .rotations import OTHER_AXES, axis_rotation, euler_matrix
-from .skeleton import ROTATION_DOFS, Motion, Skeleton
+from .rotations import dof_angles, euler_matrix, local_rotations, rotation_angle, shortest_arc
+from .settings import (UNKNOWN_KEY_LISTED, Rule, TableForm, check_record, from_table, positive, resolve_path,
+                       rule, setting, within)
+from .skeleton import ROTATION_DOFS, UP_AXIS, Motion, Skeleton
 
-RETARGET_KEYS = ("skeleton", "map", "scale", "rest_pose", "metres_per_unit")
+if TYPE_CHECKING:  # feet.py (and the ik it needs) load on first use
+    from .feet import FeetConfig, FootPlants
+
 #: ``[retarget] rest_pose``: align rest poses by world bone direction, keep local rotations, or decide.
 REST_POSES = ("auto", "align", "keep")
 #: The limb bones (CMU ASF names) whose rest directions decide ``rest_pose = "auto"``.
@@ -50,11 +58,29 @@ LIMBS = {
     "right arm": ("rhumerus", "rradius"),
     "spine": ("lowerback", "upperback", "thorax"),
 }
-UP_AXIS = 1  # the ASF/AMC world is Y up (CMU); the floor is the plane y = ground
-_CYCLIC = {(0, 1), (1, 2), (2, 0)}
 
 
 # ----------------------------------------------------------------------------- config
+class _BoneMap(Rule):
+    """``[retarget] map``: a table of source_bone = "target_bone", one source per target,
+    never the root; each entry's error is keyed ``retarget.map.<source>``."""
+
+    def __init__(self):
+        super().__init__(lambda v: isinstance(v, Mapping), 'must be a table of source_bone = "target_bone", got {got}')
+
+    def check(self, key: str, value) -> None:
+        super().check(key, value)
+        seen = {}
+        for k, v in value.items():
+            if not isinstance(k, str) or not isinstance(v, str) or not v:
+                raise ConfigError(f"{key}.{k}", f"must name a target bone (a string), got {v!r}", value=v)
+            if k == "root" or v == "root":
+                raise ConfigError(f"{key}.{k}", "the roots always correspond; do not map 'root'", value=v)
+            if v in seen:
+                raise ConfigError(f"{key}.{k}", f"target bone {v!r} is already the target of {seen[v]!r}", value=v)
+            seen[v] = k
+
+
 @dataclass(frozen=True)
 class RetargetConfig:
     """The ``[retarget]`` table: which skeleton to move onto and how names and sizes map.
@@ -70,70 +96,35 @@ class RetargetConfig:
         length`` or the target BVH's unit guess; None keeps them
     """
 
-    skeleton: Path
-    map: Mapping[str, str] = field(default_factory=dict)
-    scale: float | None = None
-    rest_pose: str = "auto"
-    metres_per_unit: float | None = None
+    SECTION: ClassVar[str] = "retarget"
+    TABLE: ClassVar = TableForm(toml_types=False, not_table="must be a table, got {table!r}", unknown=UNKNOWN_KEY_LISTED)
+
+    skeleton: Path = setting(dataclasses.MISSING, rule(lambda v: isinstance(v, (str, Path)) and str(v).strip(),
+                                                       "must be a path to an ASF or BVH file"),
+                             convert=Path, missing="missing: the target skeleton (.asf or .bvh) to retarget onto")
+    map: Mapping[str, str] = setting(dataclasses.MISSING, _BoneMap(), convert=dict, factory=dict)
+    scale: float | None = setting(None, positive("must be a positive number"), convert=float)
+    rest_pose: str = setting("auto", rule(lambda v: isinstance(v, str) and v in REST_POSES,
+                                          f"must be one of {', '.join(REST_POSES)}", choices=REST_POSES))
+    # outside the range, FK in metres could overflow
+    metres_per_unit: float | None = setting(None, positive(), within(*METRES_PER_UNIT_RANGE, "m per file unit"),
+                                            convert=float)
 
     def __post_init__(self):
-        if isinstance(self.skeleton, (str, Path)) and str(self.skeleton).strip():
-            object.__setattr__(self, "skeleton", Path(self.skeleton))
-        else:
-            raise ConfigError("retarget.skeleton", f"must be a path to an ASF or BVH file, got {self.skeleton!r}",
-                              value=self.skeleton)
-        if not isinstance(self.map, Mapping):
-            raise ConfigError("retarget.map", f"must be a table of source_bone = \"target_bone\", got {self.map!r}",
-                              value=self.map)
-        seen = {}
-        for k, v in self.map.items():
-            if not isinstance(k, str) or not isinstance(v, str) or not v:
-                raise ConfigError(f"retarget.map.{k}", f"must name a target bone (a string), got {v!r}", value=v)
-            if k == "root" or v == "root":
-                raise ConfigError(f"retarget.map.{k}", "the roots always correspond; do not map 'root'", value=v)
-            if v in seen:
-                raise ConfigError(f"retarget.map.{k}", f"target bone {v!r} is already the target of {seen[v]!r}",
-                                  value=v)
-            seen[v] = k
-        object.__setattr__(self, "map", dict(self.map))
-        s = self.scale
-        if s is not None:
-            if isinstance(s, bool) or not isinstance(s, (int, float)) or not np.isfinite(s) or s <= 0:
-                raise ConfigError("retarget.scale", f"must be a positive number, got {s!r}", value=s)
-            object.__setattr__(self, "scale", float(s))
-        if not isinstance(self.rest_pose, str) or self.rest_pose not in REST_POSES:
-            raise ConfigError("retarget.rest_pose", f"must be one of {', '.join(REST_POSES)}, got {self.rest_pose!r}",
-                              value=self.rest_pose, choices=REST_POSES)
-        m = self.metres_per_unit
-        if m is not None:
-            if isinstance(m, bool) or not isinstance(m, (int, float)) or not np.isfinite(m) or m <= 0:
-                raise ConfigError("retarget.metres_per_unit", f"must be a number > 0, got {m!r}", value=m)
-            lo, hi = METRES_PER_UNIT_RANGE
-            if not lo <= m <= hi:  # outside it, FK in metres could overflow
-                raise ConfigError("retarget.metres_per_unit", f"must be {lo:g} to {hi:g} [m per file unit], "
-                                  f"got {m!r}", value=m)
-            object.__setattr__(self, "metres_per_unit", float(m))
+        check_record(self)
 
     @classmethod
-    def from_table(cls, table: Mapping, base_dir: Path | str = ".") -> "RetargetConfig":
+    def from_table(cls, table: Mapping, base_dir: Path | str = ".", path=None) -> "RetargetConfig":
         """Build from a parsed ``[retarget]`` TOML table; relative paths resolve against ``base_dir``.
 
-        Unknown keys and a missing skeleton file raise ConfigError naming the key.
+        Unknown keys and a missing skeleton file raise ConfigError naming the key (and
+        ``path``, the pipeline file, when given).
         """
-        if not isinstance(table, Mapping):
-            raise ConfigError("retarget", f"must be a table, got {table!r}", value=table)
-        for k in table:
-            if k not in RETARGET_KEYS:
-                raise ConfigError(f"retarget.{k}", f"unknown key; keys: {', '.join(RETARGET_KEYS)}",
-                                  value=k, choices=RETARGET_KEYS)
-        if "skeleton" not in table:
-            raise ConfigError("retarget.skeleton", "missing: the target skeleton (.asf or .bvh) to retarget onto")
-        cfg = cls(table["skeleton"], table.get("map", {}), table.get("scale"), table.get("rest_pose", "auto"),
-                  table.get("metres_per_unit"))
-        path = cfg.skeleton if cfg.skeleton.is_absolute() else Path(base_dir) / cfg.skeleton
-        if not path.is_file():
-            raise ConfigError("retarget.skeleton", f"no such file: {path}", value=str(cfg.skeleton))
-        return cls(path, cfg.map, cfg.scale, cfg.rest_pose, cfg.metres_per_unit)
+        cfg = from_table(cls, table, path)
+        skeleton = resolve_path(base_dir, cfg.skeleton)
+        if not skeleton.is_file():
+            raise ConfigError("retarget.skeleton", f"no such file: {skeleton}", value=str(cfg.skeleton), path=path)
+        return dataclasses.replace(cfg, skeleton=skeleton)
 
     def to_table(self) -> dict:
         """The resolved table, for writing back beside the outputs (defaults left out)."""
@@ -208,182 +199,10 @@ def _target_of(src_of: np.ndarray, s: int) -> int:
     return int(np.flatnonzero(src_of == s)[0])
 
 
-# ------------------------------------------------------------------------ rotations
-def local_rotations(sk: Skeleton, angles: np.ndarray) -> np.ndarray:
-    """Each bone's rotation relative to its parent, in the world-aligned rest frame.
-
-    angles : (T, J, 3) float [rad], indexed by axis (values on axes without a dof are ignored)
-    returns : (T, J, 3, 3) float; bone b: ``L_b = C_b M_b C_b^T``; root: ``W_root = C_root M_root``
-    """
-    angles = np.asanyarray(angles, dtype=np.float64) * sk.dof_mask  # axes without a dof are 0
-    M = np.stack([euler_matrix(angles[:, j], sk.rot_order[j]) for j in range(sk.n_bones)], axis=1)
-    C = np.asarray(sk.C)
-    Ct = np.swapaxes(C, -1, -2).copy()
-    Ct[0] = np.eye(3)
-    return C @ M @ Ct
-
-
+# ------------------------------------------------ dof axes (decompositions: rotations.py)
 def rotation_axes(sk: Skeleton, bone: int) -> tuple:
     """The axes (0, 1, 2 = x, y, z) of a bone's rotational dofs, in the order they apply."""
     return tuple(ROTATION_DOFS.index(d.lower()) for d in sk.dofs[bone] if d.lower() in ROTATION_DOFS)
-
-
-def rotation_angle(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Angle of ``A^T B`` [rad], accurate for small angles too. A, B : (..., 3, 3)."""
-    d = np.linalg.norm(A - B, axis=(-2, -1))
-    return 2.0 * np.arcsin(np.clip(d / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
-
-
-def _wrap_near(a: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """``a + 2 pi k`` closest to ``ref``."""
-    return ref + np.remainder(a - ref + np.pi, 2 * np.pi) - np.pi
-
-
-def euler_angles(R: np.ndarray, axes: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-    """Both exact decompositions of rotations into three axis angles, first axis applied first.
-
-    ``R = R_k(c) R_j(b) R_i(a)`` for ``axes = (i, j, k)``, a permutation of (0, 1, 2).
-    Robust at gimbal lock (``b = +-90 deg``): the last angle comes from one column, the
-    other two from the matrix with it removed, so the round trip is exact everywhere
-    (there the split between ``a`` and ``c`` is arbitrary, their combination is not).
-
-    R : (..., 3, 3) float
-    returns : two (..., 3) float [rad] arrays indexed by axis (x, y, z): the principal
-        solution (``|b| <= 90 deg``) and the other one ``(a + pi, pi - b, c + pi)``
-    """
-    R = np.asanyarray(R, dtype=np.float64)
-    i, j, k = axes
-    e = 1.0 if (i, j) in _CYCLIC else -1.0
-    c = np.arctan2(e * R[..., j, i], R[..., i, i])
-    N = np.swapaxes(axis_rotation(k, c), -1, -2) @ R
-    b = np.arctan2(-e * N[..., k, i], N[..., i, i])
-    a = np.arctan2(-e * N[..., j, k], N[..., j, j])
-    out = np.empty(R.shape[:-2] + (3,))
-    out[..., i], out[..., j], out[..., k] = a, b, c
-    alt = np.empty_like(out)
-    alt[..., i] = _wrap_near(a + np.pi, 0.0)
-    alt[..., j] = _wrap_near(np.pi - b, 0.0)
-    alt[..., k] = _wrap_near(c + np.pi, 0.0)
-    return out, alt
-
-
-def _fit_one(N: np.ndarray, axis: int) -> np.ndarray:
-    """Angle of the rotation about ``axis`` closest to N (max trace of R^T N). N : (..., 3, 3)."""
-    p, q = OTHER_AXES[axis]
-    return np.arctan2(N[..., q, p] - N[..., p, q], N[..., p, p] + N[..., q, q])
-
-
-def dof_angles(R: np.ndarray, axes: Sequence[int], reference: np.ndarray | None = None,
-               tol: float = 1e-14, max_iterations: int = 200) -> tuple[np.ndarray, np.ndarray]:
-    """Angles of a bone's dofs that best reproduce a rotation.
-
-    R : (T, 3, 3) float, the wanted ``M`` in the bone's axis frame
-    axes : the dof axes in the order they apply (0..3 distinct of 0, 1, 2)
-    reference : (T, 3) float [rad] or None; among equivalent solutions (other Euler
-        branch, +-2 pi) the one closest to it is returned (e.g. the source angles);
-        None: the principal branch, unwrapped over frames
-    returns : angles (T, 3) float [rad] indexed by axis (0 on absent axes) and the
-        residual (T,) float [rad], the angle between the result and R (0 when R is
-        representable). Three dofs: exact Euler decomposition. Fewer: the rotation
-        of the dofs' form nearest to R (Frobenius norm, i.e. smallest residual angle),
-        closed form for one dof, a global search plus Newton steps for two.
-    """
-    R = np.asanyarray(R, dtype=np.float64)
-    T = R.shape[0]
-    axes = tuple(axes)
-    out = np.zeros((T, 3))
-    if len(axes) == 3:
-        cands = list(euler_angles(R, axes))
-    elif len(axes) == 1:
-        (a,) = axes
-        out[:, a] = _fit_one(R, a)
-        cands = [out]
-    elif len(axes) == 2:
-        cands = [_fit_two(R, axes, tol, max_iterations)]
-    elif len(axes) == 0:
-        cands = [out]
-    else:
-        raise ValueError(f"a bone has at most 3 rotational dofs, got axes {axes}")
-    if reference is not None:
-        ref = np.asanyarray(reference, dtype=np.float64)
-        wrapped = [np.where(np.isin(np.arange(3), axes), _wrap_near(c, ref), 0.0) for c in cands]
-        best = wrapped[0]
-        if len(wrapped) > 1:
-            d0 = np.sum((wrapped[0] - ref) ** 2, axis=-1)
-            d1 = np.sum((wrapped[1] - ref) ** 2, axis=-1)
-            best = np.where((d1 < d0)[:, None], wrapped[1], wrapped[0])
-        ang = best
-    else:
-        ang = np.unwrap(cands[0], axis=0) if T > 1 else cands[0]
-    order = "".join("XYZ"[a] for a in axes)
-    residual = rotation_angle(euler_matrix(ang, order), R)
-    return ang, residual
-
-
-def _skew(axis: int) -> np.ndarray:
-    K = np.zeros((3, 3))
-    p, q = OTHER_AXES[axis]
-    K[q, p], K[p, q] = 1.0, -1.0
-    return K
-
-
-def _fit_two(R: np.ndarray, axes: tuple, tol: float, max_iterations: int, samples: int = 72) -> np.ndarray:
-    """Least-squares ``R ~ R_j(b) R_i(a)``: global search over ``a``, then Newton.
-
-    For a fixed ``a`` the best ``b`` is closed form, so ``a`` is sampled on a grid (and
-    the two Euler truncations are tried, which are exact for representable R); the best
-    start is refined by Newton steps on ``f(a, b) = tr(M^T R_j(b) R_i(a))``, each step
-    kept only when it raises f (a coordinate-ascent step otherwise).
-    """
-    i, j = axes
-    k = 3 - i - j
-    T = R.shape[0]
-    e1, _ = euler_angles(R, (i, j, k))
-    e2, _ = euler_angles(R, (k, i, j))
-    starts = [e1[:, i], e2[:, i]] + [np.full(T, v) for v in np.linspace(-np.pi, np.pi, samples, endpoint=False)]
-    A = np.stack(starts, axis=1)  # (T, S)
-    N = R[:, None] @ np.swapaxes(axis_rotation(i, A), -1, -2)  # (T, S, 3, 3)
-    B = _fit_one(N, j)
-    F = _trace_two(R[:, None], A, B, i, j)
-    best = np.argmax(F, axis=1)
-    a = A[np.arange(T), best]
-    b = B[np.arange(T), best]
-    f = F[np.arange(T), best]
-    Ki, Kj = _skew(i), _skew(j)
-    Mt = np.swapaxes(R, -1, -2)
-    for _ in range(max_iterations):
-        Ri, Rj = axis_rotation(i, a), axis_rotation(j, b)
-        tr = lambda X: np.trace(Mt @ X, axis1=-2, axis2=-1)  # noqa: E731
-        ga, gb = tr(Rj @ Ki @ Ri), tr(Kj @ Rj @ Ri)
-        haa, hbb, hab = tr(Rj @ Ki @ Ki @ Ri), tr(Kj @ Kj @ Rj @ Ri), tr(Kj @ Rj @ Ki @ Ri)
-        det = haa * hbb - hab * hab
-        ok = (haa < 0) & (det > 1e-300)
-        safe = np.where(ok, det, 1.0)
-        da = np.where(ok, -(hbb * ga - hab * gb) / safe, 0.0)
-        db = np.where(ok, -(haa * gb - hab * ga) / safe, 0.0)
-        a_n, b_n = a + da, b + db
-        f_n = _trace_two(R, a_n, b_n, i, j)
-        take = ok & (f_n >= f)
-        # Where Newton does not apply or does not help, one exact coordinate step.
-        a_c = _fit_one(np.swapaxes(Rj, -1, -2) @ R, i)
-        b_c = _fit_one(R @ np.swapaxes(axis_rotation(i, a_c), -1, -2), j)
-        f_c = _trace_two(R, a_c, b_c, i, j)
-        a_new = np.where(take, a_n, np.where(f_c >= f, a_c, a))
-        b_new = np.where(take, b_n, np.where(f_c >= f, b_c, b))
-        step = np.maximum(np.abs(a_new - a), np.abs(b_new - b))
-        a, b = a_new, b_new
-        f = np.maximum(f, np.where(take, f_n, f_c))
-        if step.max() <= tol:
-            break
-    out = np.zeros((T, 3))
-    out[:, i], out[:, j] = _wrap_near(a, 0.0), _wrap_near(b, 0.0)
-    return out
-
-
-def _trace_two(R, a, b, i, j):
-    """``tr(R^T R_j(b) R_i(a))`` (3 - it is half the squared Frobenius misfit)."""
-    X = axis_rotation(j, b) @ axis_rotation(i, a)
-    return np.einsum("...kl,...kl->...", R, X)
 
 
 # ------------------------------------------------------------------------ scaling
@@ -507,28 +326,6 @@ class Transfer:
 
 
 # ------------------------------------------------------------------ rest poses
-def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking direction ``a`` to direction ``b`` (3,) -> (3, 3).
-
-    Exactly the identity when the unit vectors are equal; a half turn about an axis
-    perpendicular to ``a`` when they are opposite.
-    """
-    a = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
-    b = np.asarray(b, dtype=np.float64) / np.linalg.norm(b)
-    if np.array_equal(a, b):
-        return np.eye(3)
-    v = np.cross(a, b)
-    sin, cos = float(np.linalg.norm(v)), float(a @ b)
-    angle = np.arctan2(sin, cos)
-    if sin < 1e-15:
-        if cos > 0:
-            return np.eye(3)
-        v = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])  # any axis perpendicular to a
-    k = v / np.linalg.norm(v)
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
-
-
 def rest_alignment(src: Skeleton, dst: Skeleton, source_of: np.ndarray) -> np.ndarray:
     """Per target bone, the rest offset ``Q_t`` with ``Q_t d_t = d_s``.
 
@@ -738,16 +535,19 @@ def _safe(f):
         return None
 
 
-# ------------------------------------------------------------------- contacts + IK
+# ------------------------------------------------------------ the clip and its plants
 class Retargeted(NamedTuple):
-    """What :func:`retarget_clip` returns; unpacks as ``motion, report``.
+    """What :func:`retarget_clip` returns; unpacks as ``motion, report, plants``.
 
-    motion : the target skeleton's motion (after IK when contacts were solved)
-    report : JSON-ready dict (see :func:`retarget_clip`)
+    motion : the clip on the target skeleton (the transfer; the plants are not solved yet)
+    report : JSON-ready dict, the pipeline's ``summary.retarget`` record (see :func:`retarget_clip`)
+    plants : with feet, the source clip's foot plants moved onto the target
+        (``retarget.feet.FootPlants`` with their contacts, for ``retarget.ik.solve``); else None
     """
 
     motion: Motion
     report: dict
+    plants: FootPlants | None = None
 
 
 def move_contacts(contacts: Sequence, src: Skeleton, dst: Skeleton, source_of: np.ndarray, scale: float,
@@ -782,49 +582,41 @@ def move_contacts(contacts: Sequence, src: Skeleton, dst: Skeleton, source_of: n
     return out
 
 
-def contact_errors(sk: Skeleton, motion: Motion, contacts: Sequence) -> list[dict]:
-    """Per contact: distance [m] of the effector's end from its target on its full-weight frames."""
-    from .kinematics import motion_fk
+def retarget_clip(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: RetargetConfig,
+                  feet_config: FeetConfig | None = None) -> Retargeted:
+    """Move a clip onto ``dst_sk`` with its foot plants: the one retargeting path (the
+    pipeline's load stage calls it; solving the plants on the target is its solve stage).
 
-    if not contacts:
-        return []
-    end = motion_fk(sk, motion).end
-    rows = []
-    for c in contacts:
-        full = np.asarray(c.weights()) >= 1.0 - 1e-12
-        f = np.asarray(c.frames)[full]
-        d = np.linalg.norm(end[f, sk.bone(c.effector)] * sk.metres_per_unit - np.asarray(c.target)[full], axis=1)
-        rows.append({"name": c.label, "effector": c.effector, "frames": int(len(f)),
-                     "max_m": float(d.max()) if len(d) else 0.0, "mean_m": float(d.mean()) if len(d) else 0.0})
-    return rows
+    :func:`transfer` moves the rotations and scales the root path (``config``: map, scale,
+    rest_pose). With ``feet_config.enabled`` the foot plants are detected on the SOURCE
+    clip (``retarget.feet.find``, then ``hold``): plants are a property of the performance,
+    so they are found on the clip as captured, and the root path is scaled about their
+    floor. Then they are moved into the target world (``retarget.feet.move_plants``): the
+    pin each chain of a foot's plants hangs from by :func:`move_contacts` (horizontal
+    positions scaled, heights on the floor), the others from the target's own foot pose,
+    so both pins of a foot stay reachable together.
 
-
-def transfer_with_plants(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: RetargetConfig,
-                         feet_config=None) -> tuple:
-    """:func:`transfer`, plus (with ``feet_config.enabled``) the foot plants of the SOURCE clip.
-
-    Plants are a property of the performance, so they are detected on the clip as captured
-    (``retarget.feet.find``), and the root path is scaled about their floor; then they are
-    moved into the target world (``retarget.feet.move_plants``): the pin each chain of a
-    foot's plants hangs from by :func:`move_contacts`, the others from the target's own
-    foot pose, so both pins of a foot stay reachable together.
-
-    returns : (Transfer, source plants, target plants, ground [m]); the plants are
-        ``retarget.feet.FootPlants`` with contacts (empty without feet)
+    returns : Retargeted(motion, report, plants); report = :func:`transfer_report` plus,
+        with feet, ``foot_skate_source_mps`` and ``foot_travel_source_m`` (the source's held
+        plants on the clip as captured, ``retarget.feet.clip_skate``); plants : the target's
+        ``FootPlants`` with their contacts, None without feet
     """
+    feet_on = feet_config is not None and feet_config.enabled
+    if not feet_on:  # the floor is y = 0
+        result = transfer(src_sk, motion, dst_sk, config.map, config.scale, ground_m=0.0, up_axis=UP_AXIS,
+                          rest_pose=config.rest_pose)
+        return Retargeted(result.motion, transfer_report(src_sk, dst_sk, result, config.map))
     from . import feet
     from .ik import ContactTargets
 
-    up = feet_config.up if feet_config is not None else UP_AXIS
-    found = feet.FootPlants((), 0.0, "xyz"[up])
-    plants_src = found
-    if feet_config is not None and feet_config.enabled:
-        feet_config.check_skeleton(src_sk)
-        found = feet.find(src_sk, motion, feet_config)
-        plants_src = feet.hold(src_sk, motion, found, feet_config)
+    up = feet_config.up
+    feet_config.check_skeleton(src_sk)
+    found = feet.find(src_sk, motion, feet_config)
+    plants_src = feet.hold(src_sk, motion, found, feet_config)
     ground = found.ground_m
     result = transfer(src_sk, motion, dst_sk, config.map, config.scale, ground_m=ground, up_axis=up,
                       rest_pose=config.rest_pose)
+    report = transfer_report(src_sk, dst_sk, result, config.map)
     anchors = [p for p in found.plants if p.status == "pinned" and not p.partner]
     moved = move_contacts([ContactTargets(p.bone, p.start, np.array([p.first]), p.pin[None], name=p.name)
                            for p in anchors], src_sk, dst_sk, result.source_of, result.scale, ground, up)
@@ -832,84 +624,8 @@ def transfer_with_plants(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, con
     for t in range(dst_sk.n_bones):  # the first target bone of each source bone, as move_contacts picks
         if result.source_of[t] >= 0:
             rename.setdefault(src_sk.names[int(result.source_of[t])], dst_sk.names[t])
-    plants = found
-    if feet_config is not None and feet_config.enabled:
-        plants = feet.move_plants(found, {p.name: c.target[0] for p, c in zip(anchors, moved)}, rename,
-                                  dst_sk, result.motion, feet_config)
-    return result, plants_src, plants, ground
-
-
-def retarget_clip(src_sk: Skeleton, motion: Motion, dst_sk: Skeleton, config: RetargetConfig,
-                  feet_config=None, solver_config=None, *, contacts: Sequence = (), obstacles: Sequence = ()
-                  ) -> Retargeted:
-    """Move a clip onto ``dst_sk``: rotation transfer and root scaling, then contacts by IK.
-
-    With ``feet_config.enabled``, foot plants (ankle and toe) are detected on the SOURCE
-    motion (``retarget.feet.detect``), moved to the target world (:func:`transfer_with_plants`:
-    horizontal positions scaled, heights on the floor) and solved on the target
-    together with ``contacts`` (already in the target world, e.g. hand targets) by
-    ``retarget.ik.solve`` (``solver_config``, default SolverConfig()). Without feet and
-    contacts only the transfer runs.
-
-    returns : Retargeted(motion, report); report = transfer_report(...) plus, when IK
-        ran, "contacts": {"plants" (pinned), "ground_m", "foot_skate_source_m",
-        "foot_skate_before_m", "foot_skate_after_m" (total horizontal travel of the planted
-        foot points over their plants on the source, the transferred and the solved
-        motion), "foot_skate_after", per-plant table, "errors" (per contact, on
-        full-weight frames), "max_error_m", "min_foot_height_m" (lowest pinned point above
-        the floor over its plant), "min_foot_height_all_frames_m" (every foot point on
-        every frame), "converged_frames", "active_frames"}; with feet also "feet": ``retarget.feet.summary`` of the
-        transferred against the solved motion (the pipeline's ``summary.feet`` record)
-    """
-    feet_on = feet_config is not None and feet_config.enabled
-    up = feet_config.up if feet_config is not None else UP_AXIS
-    result, plants_src, plants, ground = transfer_with_plants(src_sk, motion, dst_sk, config, feet_config)
-    report = transfer_report(src_sk, dst_sk, result, config.map)
-    report["target_skeleton"] = str(config.skeleton)
-    if not feet_on and not contacts:
-        return Retargeted(result.motion, report)
-    from . import feet as feet_mod
-    from .ik import SolverConfig, solve
-
-    everything = list(plants.contacts) + list(contacts)  # pins, floor contacts, then the caller's
-    solution = solve(dst_sk, result.motion, everything, solver_config or SolverConfig(), obstacles)
-    after = feet_mod.foot_skate(dst_sk, solution.motion, plants)
-    errors = contact_errors(dst_sk, solution.motion, everything)
-    report["contacts"] = {
-        "plants": len(plants.pins),
-        "ground_m": float(ground),
-        "foot_skate_source_m": feet_mod.foot_skate(src_sk, motion, plants_src)["total_m"],
-        "foot_skate_before_m": feet_mod.foot_skate(dst_sk, result.motion, plants)["total_m"],
-        "foot_skate_after_m": after["total_m"],
-        "foot_skate_after": after["plants"],
-        "errors": errors,
-        "max_error_m": max((e["max_m"] for e in errors), default=0.0),
-        "min_foot_height_m": _lowest_planted(dst_sk, solution.motion, plants, up, ground),
-        "min_foot_height_all_frames_m": _lowest(dst_sk, solution.motion, plants, up, ground),
-        "active_frames": int(solution.active.sum()),
-        "converged_frames": int((solution.converged & solution.active).sum()),
-    }
-    if feet_on:
-        report["feet"] = feet_mod.summary(dst_sk, result.motion, solution.motion, plants)
-    return Retargeted(solution.motion, report)
-
-
-def _lowest(sk: Skeleton, motion: Motion, plants, up: int, ground: float):
-    """[m] lowest foot point (every ``plants.point_bones`` end, every frame) above the ground."""
-    from .kinematics import motion_fk
-
-    bones = sorted({sk.bone(b) for _, b, _ in plants.point_bones})
-    if not bones:
-        return None
-    return float((motion_fk(sk, motion).end[:, bones, up] * sk.metres_per_unit).min() - ground)
-
-
-def _lowest_planted(sk: Skeleton, motion: Motion, plants, up: int, ground: float):
-    """[m] lowest point of a pinned plant on its frames first..last, above the ground."""
-    from .kinematics import motion_fk
-
-    held = [p for p in plants.plants if p.status == "pinned"]
-    if not held:
-        return None
-    end = motion_fk(sk, motion).end * sk.metres_per_unit
-    return float(min(end[p.first:p.last + 1, sk.bone(p.bone), up].min() for p in held) - ground)
+    plants = feet.move_plants(found, {p.name: c.target[0] for p, c in zip(anchors, moved)}, rename,
+                              dst_sk, result.motion, feet_config)
+    source = feet.clip_skate(src_sk, motion, plants_src)  # the plants on the clip as captured
+    report["foot_skate_source_mps"], report["foot_travel_source_m"] = source["skate_mps"], source["travel_m"]
+    return Retargeted(result.motion, report, plants)

@@ -79,7 +79,7 @@ def plots_figures(clip: str, out_dir: Path) -> None:
 
     from retarget import report_html
     from retarget.pipeline import prepare, run_job
-    from retarget.pipeline.runner import NoProgress
+    from retarget.pipeline.progress import NoProgress
 
     amc, asf = CMU / f"{clip}.amc", CMU / f"{clip.split('_')[0]}.asf"
     for p in (amc, asf):
@@ -92,7 +92,7 @@ def plots_figures(clip: str, out_dir: Path) -> None:
         plots = Path(d) / "out" / clip / report_html.PLOTS_DIR
         for name, dest in ((report_html.ERROR_PLOT, "report_error.svg"), (report_html.FEET_PLOT, "report_feet.svg")):
             shutil.copyfile(plots / name, out_dir / dest)
-            print(f"{out_dir / dest}: {clip} ({summary['frames']} frames, {summary['status']}), {name}")
+            print(f"{out_dir / dest}: {clip} ({summary.frames} frames, {summary.status}), {name}")
 
 
 def small_png(image) -> bytes:
@@ -106,7 +106,7 @@ def small_png(image) -> bytes:
 
 def feet_figure(clip: str, out: Path) -> None:
     """Three close-ups of one foot plant of ``clip`` side by side, into ``out``."""
-    from retarget.acclaim import atomic_write_bytes
+    from retarget.atomic import atomic_write_bytes
     from retarget.kinematics import motion_fk
     from retarget.render.output import draw_label
     from retarget.render.scene import PreviewScene
@@ -166,7 +166,8 @@ class Ball:
 
 def marks_figure(clip: str, out: Path) -> None:
     """Three preview frames of ``clip`` showing the marks, into ``out``."""
-    from retarget.acclaim import atomic_write_bytes, read_amc, read_asf
+    from retarget.acclaim import read_amc, read_asf
+    from retarget.atomic import atomic_write_bytes
     from retarget.feet import FeetConfig, detect
     from retarget.ik import ContactTargets, SolverConfig, solve
     from retarget.kinematics import motion_fk

@@ -484,3 +484,37 @@ def test_a_100000_frame_clip_reads_and_writes_back(sk02):
     mixed = text.replace("\r\n50000\r\n", "\r\n50000 # half way\r\n")
     got = parse_amc(mixed, sk02)
     assert not got.source.regular and np.array_equal(got.angles, m.angles) and format_amc(got, sk02) == mixed
+
+
+SPOILED = {  # one byte-level fault deep in a regular CRLF file, at a bone line
+    "lone CR": lambda l: l.replace(" ", "\r", 1),
+    "byte between CR and LF": lambda l: l + "\r ",
+    "double space": lambda l: l.replace(" ", "  ", 1),
+    "leading space": lambda l: " " + l,
+    "trailing space": lambda l: l + " ",
+    "name with a suffix": lambda l: l.replace(" ", "x ", 1),
+    "an extra value": lambda l: l + " 1.5",
+    "LF alone": lambda l: l + "\n" + l,
+    "a tab": lambda l: l.replace(" ", "\t", 1),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(SPOILED))
+def test_a_fault_inside_a_regular_file_reads_like_the_line_reader(kind, sk02):
+    lines = cmu_path("02_03.amc").read_bytes().decode().split("\r\n")
+    i = 3 + 150 * 30 + 7  # a bone line of frame 150 (of 173): the frames before it read vectorised
+    lines[i] = SPOILED[kind](lines[i])
+    text = "\r\n".join(lines)
+
+    def outcome(read):
+        try:
+            return read(text, sk02, "m.amc")
+        except ParseError as e:
+            return str(e)
+
+    fast, slow = outcome(parse_amc), outcome(_parse_amc_lines)
+    if isinstance(fast, str) or isinstance(slow, str):
+        assert fast == slow and "m.amc:" in fast
+    else:
+        assert not fast.source.regular and _same_motion(fast, slow)
+        assert format_amc(fast, sk02) == text

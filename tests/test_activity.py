@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from retarget.errors import RetargetError
-from retarget.ik import ContactTargets, activity, contact_errors, per_contact_errors
+from retarget.ik import ContactTargets, activity, contact_errors
 from retarget.kinematics import motion_fk
 
 
@@ -85,26 +85,30 @@ def test_activity_of_thousands_of_plants_stays_linear():
     np.testing.assert_array_equal(cid, [[0, 1], [1, -1]])
 
 
-def test_per_contact_errors_match_an_independent_fk(sk02, walk):
+def test_contact_errors_match_an_independent_fk(sk02, walk):
     rng = np.random.default_rng(7)
     T = walk.n_frames
     cts = _contacts(rng, T, 12)
     moved = walk.with_changes(angles=walk.angles + rng.normal(scale=0.02, size=walk.angles.shape))
     mpu = sk02.metres_per_unit
     p_in, p_out = motion_fk(sk02, walk).end * mpu, motion_fk(sk02, moved).end * mpu
-    errs = per_contact_errors(sk02, walk, moved, cts, chunk=64)
+    errs = contact_errors(sk02, walk, moved, cts, chunk=64)
+    assert len(errs.per_contact) == len(cts)
     worst = np.zeros(T)
-    for ct, e in zip(cts, errs):
+    for ct, e in zip(cts, errs.per_contact):
         b = sk02.bone(ct.effector)
         g = p_in[ct.frames, b] + ct.weights()[:, None] * (ct.target - p_in[ct.frames, b])
         np.testing.assert_allclose(e, np.linalg.norm(p_out[ct.frames, b] - g, axis=1), atol=1e-12)
         worst[ct.frames] = np.maximum(worst[ct.frames], e)
-    np.testing.assert_array_equal(contact_errors(sk02, walk, moved, cts, chunk=64), worst)
+    np.testing.assert_array_equal(errs.per_frame, worst)
+    # the chunk size only decides which frames share an FK call
+    whole = contact_errors(sk02, walk, moved, cts)
+    np.testing.assert_array_equal(whole.per_frame, errs.per_frame)
 
 
 def test_weight_change_and_similar_neighbours_match_dense_tables(sk02, walk):
     from retarget.ik import continuity
-    from retarget.ik.solve import SIMILAR_GOAL_M, _similar_neighbours, _weight_change
+    from retarget.ik.passes import SIMILAR_GOAL_M, _weight_change, similar_neighbours
 
     rng = np.random.default_rng(11)
     T = walk.n_frames
@@ -130,4 +134,4 @@ def test_weight_change_and_similar_neighbours_match_dense_tables(sk02, walk):
             g1 = eff[f + 1] + w[f + 1, c] * (ct.target[row[f + 1, c]] - eff[f + 1])
             near[f] &= np.linalg.norm(g1 - g0) <= SIMILAR_GOAL_M
     assert near.sum() >= 10 and (~near).sum() >= 10  # both kinds of transition are tested
-    np.testing.assert_array_equal(_similar_neighbours(sk02, cts, activity(cts, T), p_in), near)
+    np.testing.assert_array_equal(similar_neighbours(sk02, cts, activity(cts, T), p_in), near)

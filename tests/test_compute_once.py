@@ -11,7 +11,6 @@ from retarget import feet as feet_mod
 from retarget import report_html
 from retarget.ik import continuity
 from retarget.pipeline import check, load, prepare, solve, targets, write
-from retarget.pipeline import config as config_mod
 from retarget.pipeline import stages
 from tests.conftest import cmu_path
 
@@ -104,9 +103,10 @@ def test_obstacles_are_built_once_per_job(tmp_path, monkeypatch):
     (tmp_path / "job.toml").write_text('[input]\nclips = "clips"\n[[obstacles]]\n'
                                        'sphere = { center = [0.0, 1.0, 0.0], radius = 0.1 }\n')
     built = []
-    make = config_mod.obstacles_mod.obstacle_from_config
-    monkeypatch.setattr(config_mod.obstacles_mod, "obstacle_from_config",
-                        lambda *a: built.append(a) or make(*a))
+    import retarget.obstacles as obstacles_mod
+
+    make = obstacles_mod.obstacle_from_config
+    monkeypatch.setattr(obstacles_mod, "obstacle_from_config", lambda *a: built.append(a) or make(*a))
     job = prepare(tmp_path / "job.toml")
     first = stages.obstacles(job.config)
     tg = targets(load(job.tasks[0], job.config), job.config)
@@ -147,7 +147,7 @@ def test_a_check_with_nothing_rolled_back_measures_its_pose_once(monkeypatch):
 
     from retarget import stability
 
-    solve_mod = importlib.import_module("retarget.ik.solve")  # the module (retarget.ik.solve is also the function)
+    metrics = importlib.import_module("retarget.ik.metrics")
 
     root = Path(__file__).resolve().parents[1]
     job = prepare(root / "pipelines" / "reach_avoid.toml")  # 90_02: the arm kept clear of a ball and a table
@@ -155,8 +155,8 @@ def test_a_check_with_nothing_rolled_back_measures_its_pose_once(monkeypatch):
     tg = targets(load(job.tasks[0], cfg), cfg)
     solved = solve(tg, cfg)
     calls = []
-    clearance = solve_mod.active_clearance
-    monkeypatch.setattr(solve_mod, "active_clearance", lambda *a: calls.append(1) or clearance(*a))
+    clearance = metrics.active_clearance
+    monkeypatch.setattr(metrics, "active_clearance", lambda *a: calls.append(1) or clearance(*a))
 
     def run():
         calls.clear()

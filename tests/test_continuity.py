@@ -122,11 +122,11 @@ def test_a_branch_flip_is_solved_again_from_the_neighbour(sk02):
 
 def solve_first_pass(sk, motion, contacts, cfg, obstacles=()):
     """The solve without its warm-started second passes (every frame from its input pose)."""
-    mod = sys.modules["retarget.ik.solve"]  # the module (retarget.ik.solve is also the function)
+    mod = sys.modules["retarget.ik.passes"]
     saved = mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS
     mod.FINISH_ROUNDS = mod.BRANCH_ROUNDS = mod.SMOOTH_ROUNDS = 0
     try:
-        return mod.solve(sk, motion, contacts, cfg, obstacles)
+        return solve(sk, motion, contacts, cfg, obstacles)
     finally:
         mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS = saved
 
@@ -173,11 +173,11 @@ def test_an_ease_out_leaves_the_window_branch_gradually(sk02, walk, far_target_w
     the ramp steps within ~1 cm of its goals."""
     ct = far_target_walk
     cfg = SolverConfig()
-    mod = sys.modules["retarget.ik.solve"]
+    mod = sys.modules["retarget.ik.passes"]
     saved = mod.SMOOTH_ROUNDS
     mod.SMOOTH_ROUNDS = 0
     try:
-        rough = mod.solve(sk02, walk, ct, cfg)
+        rough = solve(sk02, walk, ct, cfg)
     finally:
         mod.SMOOTH_ROUNDS = saved
     smooth = solve(sk02, walk, ct, cfg)

@@ -23,12 +23,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from retarget.acclaim import new_file_mode
+from retarget.atomic import new_file_mode
 from retarget.report_html import ERROR_PLOT
 from retarget.cli.app import app
 from retarget.pipeline import prepare, run_job
 from retarget.pipeline.outputs import MARKER
-from retarget.pipeline.runner import NoProgress
+from retarget.pipeline.progress import NoProgress
 from tests.conftest import cmu_path
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -153,7 +153,7 @@ def test_disk_full_on_a_clip_output_fails_that_clip_and_resume_redoes_it(tmp_pat
     assert_failed_alone(out, res, "02_03", "02_01", name)
     again = run_job(job, out, workers=1, progress=NoProgress)  # space again: only the failed clip is redone
     assert again.exit_code == 0
-    assert {c["clip"]: c["resumed"] for c in again.clips} == {"02_01": True, "02_03": False}
+    assert {c.clip: c.resumed for c in again.clips} == {"02_01": True, "02_03": False}
     assert (out / "02_03" / "02_03.amc").read_bytes() == cmu_path("02_03.amc").read_bytes()
 
 
@@ -192,7 +192,7 @@ def test_a_missing_plot_is_redone_on_resume(tmp_path):
     assert run_job(job, out, workers=1, progress=NoProgress).exit_code == 0
     (out / "02_03" / "plots" / ERROR_PLOT).unlink()
     again = run_job(job, out, workers=1, progress=NoProgress)
-    assert {c["clip"]: c["resumed"] for c in again.clips} == {"02_01": True, "02_03": False}
+    assert {c.clip: c.resumed for c in again.clips} == {"02_01": True, "02_03": False}
     assert (out / "02_03" / "plots" / ERROR_PLOT).is_file()
 
 

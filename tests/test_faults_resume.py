@@ -10,7 +10,7 @@ from pathlib import Path
 from retarget.pipeline import prepare, run_job
 from retarget.pipeline.config import file_sha256
 from retarget.pipeline.outputs import MARKER, MARKER_VERSION, applies, config_sha256
-from retarget.pipeline.runner import NoProgress
+from retarget.pipeline.progress import NoProgress
 from tests.test_faults_disk import RENDER, make_job
 
 CSV_ROWS = "frame,x,y,z\n10,0.1,1.0,0.2\n11,0.1,1.0,0.2\n12,0.1,1.0,0.2\n"
@@ -23,7 +23,7 @@ def run(job_file: Path, out: Path):
 
 
 def resumed(res) -> dict:
-    return {c["clip"]: c["resumed"] for c in res.clips}
+    return {c.clip: c.resumed for c in res.clips}
 
 
 def test_marker_records_every_output_size_and_digest(tmp_path):

@@ -16,8 +16,8 @@ from typer.testing import CliRunner
 
 from retarget.cli.app import app
 from retarget.errors import ConfigError
-from retarget.pipeline import prepare, run_job, runner
-from retarget.pipeline.runner import NoProgress
+from retarget.pipeline import executors, prepare, run_job
+from retarget.pipeline.progress import NoProgress
 from tests.test_faults_disk import make_job
 
 import distributed  # noqa: E402  (a dependency: dask[distributed])
@@ -28,8 +28,8 @@ SLACK_S = 4.0  # thread and event-loop start, the CLI's own start-up
 
 @pytest.fixture
 def fast(monkeypatch):
-    monkeypatch.setenv(runner.SCHEDULER_TIMEOUT_ENV, str(TIMEOUT_S))
-    monkeypatch.setenv(runner.WORKERS_TIMEOUT_ENV, str(TIMEOUT_S))
+    monkeypatch.setenv(executors.SCHEDULER_TIMEOUT_ENV, str(TIMEOUT_S))
+    monkeypatch.setenv(executors.WORKERS_TIMEOUT_ENV, str(TIMEOUT_S))
 
 
 def _serve(handle):
@@ -171,15 +171,15 @@ def test_a_worker_address_is_not_a_scheduler(fast, job_file, tmp_path):
 
 
 def test_a_bad_timeout_value_names_the_variable(monkeypatch, job_file, tmp_path, closed_port):
-    monkeypatch.setenv(runner.SCHEDULER_TIMEOUT_ENV, "soon")
+    monkeypatch.setenv(executors.SCHEDULER_TIMEOUT_ENV, "soon")
     job = prepare(job_file)
     with pytest.raises(ConfigError, match="RETARGET_SCHEDULER_TIMEOUT: must be a number of seconds > 0, got 'soon'"):
         run_job(job, tmp_path / "o", scheduler=closed_port, progress=NoProgress)
 
 
 def test_default_timeouts_are_the_documented_ones(monkeypatch):
-    monkeypatch.delenv(runner.SCHEDULER_TIMEOUT_ENV, raising=False)
-    assert runner._seconds_from_env(runner.SCHEDULER_TIMEOUT_ENV, runner.SCHEDULER_TIMEOUT) == 10.0
-    assert runner.WORKERS_TIMEOUT == 60.0
-    monkeypatch.setenv(runner.WORKERS_TIMEOUT_ENV, "2.5")
-    assert runner._seconds_from_env(runner.WORKERS_TIMEOUT_ENV, runner.WORKERS_TIMEOUT) == 2.5
+    monkeypatch.delenv(executors.SCHEDULER_TIMEOUT_ENV, raising=False)
+    assert executors._seconds_from_env(executors.SCHEDULER_TIMEOUT_ENV, executors.SCHEDULER_TIMEOUT) == 10.0
+    assert executors.WORKERS_TIMEOUT == 60.0
+    monkeypatch.setenv(executors.WORKERS_TIMEOUT_ENV, "2.5")
+    assert executors._seconds_from_env(executors.WORKERS_TIMEOUT_ENV, executors.WORKERS_TIMEOUT) == 2.5

@@ -22,7 +22,7 @@ from retarget.kinematics import fk_reference, forward_kinematics, motion_fk
 from retarget.pipeline import stages
 from retarget.pipeline.config import config_from_dict
 from retarget.skeleton import Motion
-from retarget.transfer import RetargetConfig, transfer_with_plants
+from retarget.transfer import RetargetConfig, retarget_clip
 
 FORMAT_KEYS = {"ground_m", "points", "skate_before_mps", "skate_after_mps", "travel_before_m", "travel_after_m",
                "worst_travel_after_m", "plants"}
@@ -265,8 +265,8 @@ def test_feet_below_the_ground_are_lifted(sk02, walk):
 # ------------------------------------------------------------- retarget: +20% legs
 def test_retargeted_pins_follow_the_target_feet(sk02, walk):
     dst = read_asf(cmu_path("01.asf"))  # other foot lengths than 02's
-    _, _, plants, _ = transfer_with_plants(sk02, walk, dst, RetargetConfig("01.asf"), FeetConfig(enabled=True))
-    moved = transfer_with_plants(sk02, walk, dst, RetargetConfig("01.asf"))[0].motion
+    plants = retarget_clip(sk02, walk, dst, RetargetConfig("01.asf"), FeetConfig(enabled=True)).plants
+    moved = retarget_clip(sk02, walk, dst, RetargetConfig("01.asf")).motion
     by_name = {p.name: p for p in plants.plants}
     pairs = [(p, by_name[p.partner]) for p in plants.plants if p.partner and p.pin is not None]
     assert pairs
@@ -285,7 +285,7 @@ def test_longer_legs_meet_the_foot_goal(tmp_path):
     _, rep = _run(cfg, task, tmp_path)
     feet = rep["summary"]["feet"]
     written = read_amc(tmp_path / "02_01.amc", legs)
-    naive = transfer_with_plants(sk, read_amc(cmu_path("02_01.amc"), sk), legs, cfg.retarget, cfg.feet)[0].motion
+    naive = retarget_clip(sk, read_amc(cmu_path("02_01.amc"), sk), legs, cfg.retarget, cfg.feet).motion
     pose = forward_kinematics(legs, written.root, written.angles)
     naive_pose = forward_kinematics(legs, naive.root, naive.angles)
     mpu = legs.metres_per_unit

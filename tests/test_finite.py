@@ -215,10 +215,10 @@ def test_a_skeleton_of_infinite_units_fails_its_clip_at_load_without_warnings(tm
         warnings.simplefilter("always")
         result = run_job(job, tmp_path / "out", workers=1)
     (clip,) = result.clips
-    assert clip["status"] == "failed"
+    assert clip.status == "failed"
     line = next(i for i, l in enumerate((tmp_path / "clips" / "90.asf").read_text().splitlines(), 1)
                 if "1e-320" in l)
-    assert clip["reason"].startswith(f"90.asf:{line}: units length '1e-320' is out of range")
+    assert clip.reason.startswith(f"90.asf:{line}: units length '1e-320' is out of range")
     assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]
     assert not (tmp_path / "out" / "90_01" / "90_01.amc").exists()
 
@@ -231,30 +231,31 @@ def test_a_direction_of_1e308_fails_its_clip_naming_the_line(tmp_path):
     _short_clip(tmp_path / "clips", asf_edit=huge)
     result = run_job(prepare(_feet_job(tmp_path, tmp_path / "clips")), tmp_path / "out", workers=1)
     (clip,) = result.clips
-    assert clip["status"] == "failed" and result.exit_code == 1
-    assert "90.asf:" in clip["reason"] and "direction value '1.797e308' is out of range" in clip["reason"]
+    assert clip.status == "failed" and result.exit_code == 1
+    assert "90.asf:" in clip.reason and "direction value '1.797e308' is out of range" in clip.reason
 
 
 def test_a_non_finite_result_fails_the_clip_and_writes_nothing(tmp_path, monkeypatch):
     _short_clip(tmp_path / "clips")
     job = prepare(_feet_job(tmp_path, tmp_path / "clips"))
-    real = stages.ik.per_contact_errors
+    real = stages.ik.contact_errors
 
     def poisoned(*a, **kw):
-        errors = [np.array(e) for e in real(*a, **kw)]
-        errors[0][0] = np.nan  # a figure of the report that is not finite
-        return errors
+        errors = real(*a, **kw)
+        per_contact = [np.array(e) for e in errors.per_contact]
+        per_contact[0][0] = np.nan  # a figure of the report that is not finite
+        return errors._replace(per_contact=per_contact)
 
-    monkeypatch.setattr(stages.ik, "per_contact_errors", poisoned)
+    monkeypatch.setattr(stages.ik, "contact_errors", poisoned)
     result = run_job(job, tmp_path / "out", workers=1)
     (clip,) = result.clips
-    assert clip["status"] == "failed"
-    assert clip["reason"] == "non-finite values in the contact errors; the clip is not written"
+    assert clip.status == "failed"
+    assert clip.reason == "non-finite values in the contact errors; the clip is not written"
     assert not (tmp_path / "out" / "90_01" / "90_01.amc").exists()
     assert not (tmp_path / "out" / "90_01" / "report.json").exists()
-    monkeypatch.setattr(stages.ik, "per_contact_errors", real)  # the same job without the poison is processed
+    monkeypatch.setattr(stages.ik, "contact_errors", real)  # the same job without the poison is processed
     again = run_job(job, tmp_path / "out", workers=1)
-    assert again.clips[0]["status"] in verdicts.PROCESSED
+    assert again.clips[0].status in verdicts.PROCESSED
 
 
 def test_require_finite_names_the_parts_and_the_first_frame():

@@ -177,7 +177,7 @@ def test_bad_chain_and_config_errors(sk02, walk):
 def test_closed_form_three_row_step_matches_the_eigen_decomposition(method, damping, rng, monkeypatch):
     import importlib
 
-    S = importlib.import_module("retarget.ik.solve")  # the module (retarget.ik.solve is also the function)
+    S = importlib.import_module("retarget.ik.kernels")
     F, n = 600, 9
     J = rng.normal(size=(3, n, F)) * 5.0
     u, v = rng.normal(size=(3, F)), rng.normal(size=(n, F))
@@ -193,9 +193,9 @@ def test_closed_form_three_row_step_matches_the_eigen_decomposition(method, damp
     monkeypatch.setattr(S, "_step_eigh", lambda J_, *a: (eigen_frames.append(J_.shape[-1]), eigh(J_, *a))[1])
     S.gram_step(J[..., 500:], e[:, 500:], method, damping)
     assert not eigen_frames  # well-conditioned frames take the closed form
-    dq, M = S.gram_step(J, e, method, damping, inverse=True)
+    dq = S.gram_step(J, e, method, damping)
     assert 0 < sum(eigen_frames) < F  # rank-deficient ones (pinv) or repeated s_min go through eigh
-    dq_ref, M_ref = eigh(J, e, method, damping, True)
+    dq_ref = eigh(J, e, method, damping)
     # Undamped, an exactly rank-deficient J has a zero eigenvalue known only to rounding
     # (cut off or not by chance): compare where the pseudo-inverse is well defined.
     s = np.linalg.eigvalsh(np.einsum("ivf,jvf->fij", J, J))
@@ -206,5 +206,3 @@ def test_closed_form_three_row_step_matches_the_eigen_decomposition(method, damp
     tol = np.broadcast_to(tol, (F,))[cmp]
     rel = np.abs(dq - dq_ref).max(axis=0)[cmp] / (np.abs(dq_ref).max(axis=0)[cmp] + 1e-12)
     assert (rel <= tol).all()
-    y, y_ref = np.einsum("fij,jf->if", M, e)[:, cmp], np.einsum("fij,jf->if", M_ref, e)[:, cmp]
-    assert (np.abs(y - y_ref).max(axis=0) / (np.abs(y_ref).max(axis=0) + 1e-12) <= tol).all()

@@ -128,3 +128,17 @@ def test_dof_axes_are_the_intermediate_euler_axes(tiny, rng):
         moved = forward_kinematics(tiny, m.root, a).end[:, 3]
         expect = np.cross(pose.axes[:, col], pose.end[:, 3] - pose.start[:, b])
         np.testing.assert_allclose((moved - pose.end[:, 3]) / h, expect, atol=1e-5)
+
+
+def test_ik_problems_take_their_terms_from_the_one_fk_plan(sk02):
+    """One FK plan: an IK problem's constant terms are the skeleton plan's rows, and its
+    dof columns are the plan's, renumbered within the problem."""
+    from retarget.ik.chains import build_problem
+    from retarget.kinematics import fk_plan
+
+    plan = fk_plan(sk02)
+    pr = build_problem(sk02, [("lclavicle", "lhand"), ("rfemur", "rtoes")])
+    assert np.array_equal(pr.D, plan.D[pr.bones]) and np.array_equal(pr.u, plan.u[pr.bones])
+    full = dof_table(sk02)
+    for b, steps in zip(pr.bones, pr.steps):
+        assert [(k, tuple(pr.variables[c])) for k, c in steps] == [(k, full[c]) for k, c in plan.steps[b]]

@@ -29,13 +29,15 @@ def test_the_feet_floor_is_scipys_percentile_filter(n, window, percentile):
 
 
 def test_a_feet_clip_loads_no_scipy_plotting_rendering_or_cli_library(tmp_path):
+    # nor the previews' scene code or the obstacles' (a job without them never needs either)
     code = ("import sys\n"
             "from retarget.pipeline import prepare\n"
             "from retarget.pipeline.runner import run_clip\n"
             f"job = prepare({str(ROOT / 'pipelines' / 'foot_skate.toml')!r})\n"
             f"s = run_clip(job.tasks[0], job.config, {str(tmp_path)!r})\n"
-            "heavy = ('scipy', 'matplotlib', 'trimesh', 'pyrender', 'typer', 'pydantic', 'asyncio', 'dask')\n"
-            "print(s['status'], s['frames'], *[m for m in heavy if m in sys.modules])\n")
+            "heavy = ('scipy', 'matplotlib', 'trimesh', 'pyrender', 'typer', 'pydantic', 'asyncio', 'dask',\n"
+            "         'retarget.render.scene', 'retarget.render.backend', 'retarget.obstacles')\n"
+            "print(s.status, s.frames, *[m for m in heavy if m in sys.modules])\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     words = done.stdout.split()
     assert len(words) >= 2 and words[0] in ("ok", "review") and int(words[1]) > 0, done.stdout + done.stderr

@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from retarget.acclaim import atomic_write_bytes, temp_token, temp_token_of
+from retarget.atomic import TEMP_RE, atomic_write_bytes, temp_token, temp_token_of
 from retarget.cli.app import app
 from retarget.errors import ConfigError
 from retarget.pipeline import outdir
-from retarget.pipeline.outdir import LOCK_NAME, TEMP_RE, Holder, OutLocked, RunLock
+from retarget.pipeline.outdir import LOCK_NAME, Holder, OutLocked, RunLock
 from conftest import make_clip_job
 
 HERE = socket.gethostname()

@@ -96,3 +96,54 @@ def test_gather_ranges_and_digits():
     rows = numtext.digits_text(d)
     assert [r.tobytes().decode().lstrip("0") or "0" for r in rows] == [str(v) for v in d]
     assert numtext.digit_count(d).tolist() == [len(str(v)) for v in d]
+
+
+def test_parse_nine_byte_and_short_exponent_tokens(rng):
+    # The paths for "-0.395121" (a sign and 8 bytes) and C's "3.64024e-015" (a short
+    # mantissa and exponent), with hostile near-misses of both shapes.
+    n = 20_000
+    mant = [f"{v:.{k}f}" for v, k in zip((rng.normal(size=n) * 10.0 ** rng.integers(-3, 6, n)).tolist(),
+                                          rng.integers(0, 8, n).tolist())]
+    exps = [f"{'eE'[k % 2]}{rng.choice(['', '-', '+'])}{e:0{w}d}" for k, e, w in
+            zip(rng.integers(0, 2, n).tolist(), rng.integers(0, 330, n).tolist(), rng.integers(1, 6, n).tolist())]
+    tokens = [m[:9] for m in mant] + [m[:9] + e for m, e in zip(mant, exps)]
+    tokens += ["--1.234567", "+-1e5", "1e--5", "1e5e5", "1e5.5", "-.5e-3", ".e5", "1.e5", "-0.0e-0", "+0e+0",
+               "1e-400", "9e308", "1e22", "1e23", "123456789e-30", "-12345678e-330", "4.9e-324", "-1.2345678",
+               "12345678.", "-1234567.", "1e0000007", "1e00000007", "-9.9999999e-9", "e-015", "1e", "1e+", "-"]
+    values, plain = _parse(tokens)
+    for tok, v, ok in zip(tokens, values.tolist(), plain.tolist()):
+        assert ok == bool(PLAIN.fullmatch(tok)), tok
+        if ok:
+            assert _bits(v) == _bits(float(tok)), tok
+
+
+def test_shortest_text_of_short_decimals_and_ties(rng):
+    # values a file or a solver's snap holds: few digits (one multiple of 100 in the
+    # rounding interval), halfway cases, powers of ten, the largest fast-range values
+    x = rng.normal(size=30_000) * 10.0 ** rng.integers(-8, 12, 30_000)
+    short = np.concatenate([np.round(x[i::10], i) for i in range(10)])
+    ties = np.array([0.5, 2.5, 1e15 + 0.5, 2.0**53, 2.0**53 + 2, 9007199254740993.0, 1e16, 9.999999999999998e15,
+                     123456.0, 0.1, 0.3, 1 / 3, 5e-324, -0.0, 1e-5, 1e-4, 0.000123, 1e22, 1e23])
+    v = np.concatenate([short, -short, ties, np.nextafter(ties, np.inf), np.nextafter(ties, -np.inf)])
+    assert numtext.shortest_strings(v) == [repr(f) for f in v.tolist()]
+
+
+def test_preimage_of_any_memory_order_with_operands(rng):
+    # a target cut from a bigger array (Fortran order), and a forward map with an operand
+    rad = np.deg2rad(rng.normal(size=(400, 30)) * 90)[:, ::3].T
+    deg = numtext.preimage(np.deg2rad, rad, np.rad2deg(rad))
+    assert deg.shape == rad.shape and np.array_equal(np.deg2rad(deg), rad)
+    base = rng.normal(size=rad.shape) * 100
+    got = numtext.preimage(np.subtract, rad, base + rad, args=(base,))
+    for c, b, t in zip(got.ravel().tolist(), base.ravel().tolist(), rad.ravel().tolist()):
+        # the reference: the first hit of the same walk, one value at a time
+        want, g = b + t, b + t
+        for direction in (np.inf, -np.inf):
+            cand = g
+            for _ in range(4):
+                if want - b == t:
+                    break
+                cand = float(np.nextafter(cand, direction))
+                if cand - b == t:
+                    want = cand
+        assert c == want

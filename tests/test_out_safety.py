@@ -18,7 +18,7 @@ from retarget import report_html
 from retarget.cli.app import app
 from retarget.errors import ConfigError
 from retarget.pipeline import outdir, prepare, run_job
-from retarget.pipeline.runner import NoProgress
+from retarget.pipeline.progress import NoProgress
 from retarget.pipeline.outputs import inside
 from conftest import cmu_path, make_clip_job
 
@@ -168,12 +168,12 @@ def test_a_link_planted_while_the_job_runs_fails_that_clip_only(tmp_path):
     class Planter(NoProgress):
         def update(self, s):
             super().update(s)
-            if s["clip"] == "02_01":  # the larger clip runs first: plant a link for the next one
+            if s.clip == "02_01":  # the larger clip runs first: plant a link for the next one
                 (out / "02_03").mkdir()
                 (out / "02_03" / "plots").symlink_to(victim)
 
     result = run_job(job, out, workers=1, progress=Planter)
-    status = {c["clip"]: (c["status"], c["reason"]) for c in result.clips}
+    status = {c.clip: (c.status, c.reason) for c in result.clips}
     assert status["02_01"][0] != "failed"
     assert status["02_03"][0] == "failed" and "outside the output folder" in status["02_03"][1]
     assert list(victim.iterdir()) == []

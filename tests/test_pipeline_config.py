@@ -10,7 +10,7 @@ import pytest
 
 from retarget.errors import ConfigError
 from retarget.pipeline import dumps_toml, load_pipeline, prepare
-from retarget.pipeline.runner import discover_clips
+from retarget.pipeline.discovery import discover_clips
 from tests.conftest import cmu_path
 
 ROOT = Path(__file__).resolve().parents[1]

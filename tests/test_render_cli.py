@@ -83,7 +83,7 @@ def _finished_run(out, clip12, skeleton_in_report: bool):
     if skeleton_in_report:
         report["skeleton"] = str(cmu_path("02.asf"))
     else:
-        toml = toml.replace("[input]\n", f'[input]\nskeleton_resolved = "{cmu_path("02.asf").as_posix()}"\n')
+        toml = toml.replace("[input]\n", f'[input]\nskeleton = "{cmu_path("02.asf").as_posix()}"\n')
     (d / "report.json").write_text(json.dumps(report))
     (d / "pipeline.toml").write_text(toml)
     (out / "summary.json").write_text(json.dumps({"clips": [{"clip": "walk12", "status": "ok", "reason": "",
@@ -114,15 +114,15 @@ def test_run_folder_without_skeleton_names_the_keys(clip12, tmp_path):
     del rep["skeleton"]
     (d / "report.json").write_text(json.dumps(rep))
     r = runner.invoke(app, ["render", str(tmp_path / "out")])
-    assert r.exit_code == 2 and "skeleton_resolved" in r.output
+    assert r.exit_code == 2 and 'report.json "skeleton" or pipeline.toml [input] skeleton' in r.output
 
 
 def test_run_folder_marks_follow_the_contact_clips_key(sk02, walk, tmp_path):
-    from retarget.cli.render import _decorations
+    from retarget.pipeline.rerender import decorations
 
     cfg = {"contacts": [{"effector": "lhand", "start": "lclavicle", "target": [0.3, 1.2, 0.5], "clips": ["02_01"]}],
            "feet": {"enabled": True, "feet": ["ltoes", "rtoes"], "start": ["lfemur", "rfemur"]}}
-    _, mine, feet = _decorations(cfg, tmp_path / "02_01", sk02, walk)
-    _, other, _ = _decorations(cfg, tmp_path / "02_03", sk02, walk)
+    _, mine, feet = decorations(cfg, tmp_path / "02_01", sk02, walk)
+    _, other, _ = decorations(cfg, tmp_path / "02_03", sk02, walk)
     assert [c.effector for c in mine] == ["lhand"] and other == []
     assert feet and all(c.name.startswith("foot:") for c in feet)

@@ -15,9 +15,10 @@ from scipy.spatial.transform import Rotation
 from retarget.acclaim import read_amc, read_asf
 from retarget.bvh import read_bvh, read_bvh_skeleton, write_bvh
 from retarget.errors import ConfigError
-from retarget.feet import FeetConfig, find
+from retarget.feet import FeetConfig, find, foot_skate
+from retarget.ik import SolverConfig, solve
 from retarget.kinematics import motion_fk
-from retarget.transfer import RetargetConfig, retarget_clip, shortest_arc, transfer, transfer_report
+from retarget.transfer import RetargetConfig, retarget_clip, transfer, transfer_report
 from tests.conftest import cmu_path
 
 NS = "mixamorig:"
@@ -201,15 +202,24 @@ def test_retarget_onto_a_t_pose_rig_points_bones_like_the_source(walk, rig):
 def test_foot_plants_are_kept_on_the_rig(walk, rig):
     sk, motion = walk
     dst = read_bvh_skeleton(rig[1])
-    moved, report = retarget_clip(sk, motion, dst, RetargetConfig(rig[1]), FeetConfig(enabled=True))
-    c = report["contacts"]
+    transferred, report, plants = retarget_clip(sk, motion, dst, RetargetConfig(rig[1]), FeetConfig(enabled=True))
     assert report["rest_pose"] == "align"
     found = find(sk, motion, FeetConfig(enabled=True)).plants
     assert len(found) >= 8 and all(p.status == "pinned" for p in found)
+    # solved on the rig as the pipeline's solve stage does
+    moved = solve(dst, transferred, list(plants.contacts), SolverConfig()).motion
     # every plant of the source is held on the rig (none out of the straight legs' reach)
-    assert c["plants"] == len(found) and c["max_error_m"] < 2e-3
-    assert c["foot_skate_after_m"] < 0.25 * c["foot_skate_before_m"] or c["foot_skate_before_m"] < 0.01
-    assert c["min_foot_height_m"] > -0.005  # planted feet stay on the floor
+    assert len(plants.pins) == len(found)
+    end = motion_fk(dst, moved).end * dst.metres_per_unit
+    for c in plants.contacts:
+        full = np.asarray(c.weights()) >= 1.0 - 1e-12
+        err = np.linalg.norm(end[np.asarray(c.frames)[full], dst.index[c.effector]] - np.asarray(c.target)[full], axis=1)
+        assert err.max() < 2e-3, c.name
+    before, after = foot_skate(dst, transferred, plants)["total_m"], foot_skate(dst, moved, plants)["total_m"]
+    assert after < 0.25 * before or before < 0.01
+    # planted feet stay on the floor
+    held = [p for p in plants.plants if p.status == "pinned"]
+    assert min(end[p.first:p.last + 1, dst.index[p.bone], 1].min() for p in held) - plants.ground_m > -0.005
     # the solved feet still point like the source's away from the plants (IK moves them little)
     out = transfer(sk, motion, dst)
     feet = [dst.index[NS + "LeftFoot"], dst.index[NS + "RightFoot"]]
@@ -258,20 +268,6 @@ def test_cmu_skeletons_keep_their_local_rotations_bit_for_bit(walk):
         s3 = [int(aligned.source_of[i]) for i in t3]
         err = angle_deg(bone_directions(dst, aligned.motion, t3), bone_directions(sk, motion, s3))
         assert err.max() < 1e-6
-
-
-def test_shortest_arc():
-    rng = np.random.default_rng(3)
-    for a, b in rng.normal(size=(20, 2, 3)):
-        Q = shortest_arc(a, b)
-        assert np.allclose(Q @ (a / np.linalg.norm(a)), b / np.linalg.norm(b), atol=1e-12)
-        assert np.allclose(Q.T @ Q, np.eye(3), atol=1e-12) and np.linalg.det(Q) > 0
-        # the smallest such rotation: its angle is the angle between a and b
-        cos = a @ b / np.linalg.norm(a) / np.linalg.norm(b)
-        assert np.isclose(np.arccos((np.trace(Q) - 1) / 2), np.arccos(cos), atol=1e-9)
-    assert np.array_equal(shortest_arc([0.3, -0.9, 0.1], [0.6, -1.8, 0.2]), np.eye(3))  # same direction
-    Q = shortest_arc([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0])
-    assert np.allclose(Q @ [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0])
 
 
 def test_rest_pose_and_metres_per_unit_keys(tmp_path):

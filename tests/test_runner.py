@@ -144,7 +144,7 @@ def test_a_clip_run_never_imports_matplotlib(clips, tmp_path):
             "from retarget.pipeline.runner import run_clip\n"
             f"job = prepare({str(pipeline(clips.parent, name='mpl.toml'))!r}, {str(clips / '02_03.amc')!r})\n"
             f"s = run_clip(job.tasks[0], job.config, {str(tmp_path)!r})\n"
-            "print(s['status'], 'matplotlib' in sys.modules)\n")
+            "print(s.status, 'matplotlib' in sys.modules)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.stdout.split() == ["ok", "False"], done.stderr
 
@@ -242,7 +242,7 @@ def test_library_run_job(clips, tmp_path):
             return False
 
         def update(self, s):
-            lines.append((s["clip"], s["status"]))
+            lines.append((s.clip, s.status))
 
     result = run_job(job, tmp_path / "o", workers=1, progress=Quiet)
     assert result.exit_code == 0 and lines == [("02_03", "ok")]
@@ -250,12 +250,13 @@ def test_library_run_job(clips, tmp_path):
 
 
 def test_progress_bar_and_plain_lines(capsys):
-    from retarget.pipeline.runner import PlainProgress, RichProgress, make_progress
+    from retarget.pipeline.progress import PlainProgress, RichProgress, make_progress
+    from retarget.pipeline.summary import ClipSummary
 
     assert isinstance(make_progress(2, tty=True), RichProgress)
     assert isinstance(make_progress(2, tty=False), PlainProgress)
-    rows = [{"clip": "a", "status": "ok", "frames": 10, "timings": {"total": 0.5}},
-            {"clip": "b", "status": "failed", "reason": "b.amc:3: bad", "frames": 0}]
+    rows = [ClipSummary("a", "a.amc", "s.asf", "h:1", "ok", frames=10, timings={"total": 0.5}),
+            ClipSummary("b", "b.amc", "s.asf", "h:1", "failed", reason="b.amc:3: bad")]
     with make_progress(2, tty=True) as bar:
         for r in rows:
             bar.update(r)

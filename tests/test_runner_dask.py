@@ -7,7 +7,7 @@ import json
 import pytest
 
 from retarget.pipeline import prepare, run_job
-from retarget.pipeline.runner import NoProgress
+from retarget.pipeline.progress import NoProgress
 from tests.test_runner import make_clips, outputs, pipeline
 
 import distributed  # noqa: E402  (a dependency: dask[distributed])
@@ -26,15 +26,15 @@ def test_dask_local_cluster_matches_local(tmp_path):
     summary = json.loads((tmp_path / "dask" / "summary.json").read_text())
     assert summary["scheduler"].startswith("tcp://") and summary["workers"] is None
     statuses = [c["status"] for c in summary["clips"]]
-    assert statuses == [c["status"] for c in local.clips]
+    assert statuses == [c.status for c in local.clips]
     assert statuses[-1] == "failed" and all(s in ("ok", "review") for s in statuses[:-1])  # 02_09 is broken
 
 
 def test_unreachable_scheduler_is_a_usage_error(tmp_path, monkeypatch):
     from retarget.errors import ConfigError
-    from retarget.pipeline import runner
+    from retarget.pipeline import executors
 
-    monkeypatch.setenv(runner.SCHEDULER_TIMEOUT_ENV, "1")
+    monkeypatch.setenv(executors.SCHEDULER_TIMEOUT_ENV, "1")
 
     make_clips(tmp_path)
     job = prepare(pipeline(tmp_path))

@@ -6,17 +6,13 @@ import itertools
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 
-from retarget.acclaim import format_amc, parse_amc, read_asf
+from retarget.acclaim import format_amc, parse_amc, read_amc, read_asf, write_asf
 from retarget.errors import ConfigError
 from retarget.kinematics import motion_fk
-from retarget.rotations import euler_matrix
+from retarget.rotations import local_rotations, rotation_angle
 from retarget.skeleton import zero_motion
-from retarget.transfer import (
-    RetargetConfig, bone_map, derive_scale, dof_angles, euler_angles, leg_length_m, local_rotations,
-    rotation_angle, transfer, transfer_report,
-)
+from retarget.transfer import RetargetConfig, bone_map, derive_scale, leg_length_m, transfer, transfer_report
 from tests.conftest import cmu_path
 
 ORDERS = list(itertools.permutations(range(3)))
@@ -37,63 +33,6 @@ def longer_legs(sk, factor=1.2):
     for b in ("lfemur", "ltibia", "rfemur", "rtibia"):
         length[sk.index[b]] *= factor
     return sk.with_changes(length=length)
-
-
-# ------------------------------------------------------------------- decomposition
-@pytest.mark.parametrize("axes", ORDERS, ids=_order)
-def test_euler_round_trip_including_gimbal_lock(axes, rng):
-    n = 2000
-    A = rng.uniform(-np.pi, np.pi, (n, 3))
-    A[:, axes[1]] = rng.uniform(-np.pi / 2, np.pi / 2, n)
-    A[:50, axes[1]] = np.pi / 2  # exactly at gimbal lock
-    A[50:100, axes[1]] = -np.pi / 2
-    A[100:150, axes[1]] = np.pi / 2 - rng.uniform(0, 1e-7, 50)  # next to it
-    R = euler_matrix(A, _order(axes))
-    principal, other = euler_angles(R, axes)
-    np.testing.assert_allclose(euler_matrix(principal, _order(axes)), R, atol=2e-15)
-    np.testing.assert_allclose(euler_matrix(other, _order(axes)), R, atol=1e-14)
-    assert np.all(np.abs(principal[:, axes[1]]) <= np.pi / 2 + 1e-15)
-    # away from the lock the angles themselves come back
-    d = np.angle(np.exp(1j * (principal - A)))[150:]
-    assert np.abs(d).max() < 1e-12
-    # with a reference the matching branch is chosen, even past +-90 deg in the middle angle
-    B = A.copy()
-    B[150:, axes[1]] = np.pi - B[150:, axes[1]]
-    got, res = dof_angles(euler_matrix(B, _order(axes)), axes, reference=B)
-    np.testing.assert_allclose(got[150:], B[150:], atol=1e-12)
-    assert res.max() < 1e-14
-
-
-def test_cmu_wrist_axis_at_y90_round_trips(sk02, walk):
-    """lwrist's axis is (~0, 90, 90) XYZ: the matrix C is at gimbal lock for XYZ."""
-    C = sk02.C[sk02.index["lwrist"]]
-    p, _ = euler_angles(C[None], (0, 1, 2))
-    np.testing.assert_allclose(euler_matrix(p, "XYZ")[0], C, atol=1e-15)
-    L = local_rotations(sk02, walk.angles)[:, sk02.index["lwrist"]]
-    got, res = dof_angles(L, (0, 1, 2))
-    assert res.max() < 1e-14
-
-
-@pytest.mark.slow  # ~35 s for the two-axis orders together
-@pytest.mark.parametrize("axes", [(0,), (1,), (2,), (0, 1), (1, 0), (2, 0), (1, 2)], ids=_order)
-def test_fewer_dofs_give_the_least_squares_rotation(axes, rng):
-    R = euler_matrix(rng.uniform(-np.pi, np.pi, (12, 3)), "ZXY")
-    got, res = dof_angles(R, axes)
-    np.testing.assert_allclose(rotation_angle(euler_matrix(got, _order(axes)), R), res, atol=1e-14)
-    for t in range(len(R)):
-        def cost(x):
-            a = np.zeros(3)
-            a[list(axes)] = x
-            return np.linalg.norm(euler_matrix(a, _order(axes)) - R[t]) ** 2
-        best = min((minimize(cost, x0, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14})
-                    for x0 in itertools.product(np.linspace(-3, 3, 5), repeat=len(axes))), key=lambda r: r.fun)
-        assert cost(got[t, list(axes)]) <= best.fun + 1e-12
-    # representable rotations come back exactly
-    A = np.zeros((40, 3))
-    A[:, list(axes)] = rng.uniform(-3, 3, (40, len(axes)))
-    got, res = dof_angles(euler_matrix(A, _order(axes)), axes, reference=A)
-    np.testing.assert_allclose(got, A, atol=1e-12)
-    assert res.max() < 1e-14
 
 
 # ------------------------------------------------------------------- transfer
@@ -278,9 +217,12 @@ def test_config_validation(tmp_path):
         assert e.value.key == key and text in str(e.value), (table, str(e.value))
 
 
-# ------------------------------------------------------------------- contacts + IK
+# ------------------------------------------------------------- the clip and its plants
+from retarget import feet  # noqa: E402
 from retarget.feet import FeetConfig  # noqa: E402
-from retarget.ik import ContactTargets, SolverConfig  # noqa: E402
+from retarget.ik import ContactTargets, SolverConfig, solve  # noqa: E402
+from retarget.pipeline import stages  # noqa: E402
+from retarget.pipeline.config import config_from_dict  # noqa: E402
 from retarget.transfer import Retargeted, move_contacts, retarget_clip  # noqa: E402
 
 
@@ -290,48 +232,87 @@ def _targets(name):
     return read_asf(cmu_path(name))
 
 
+def _worst_full_weight_error_m(sk, motion, contacts) -> float:
+    """[m] the largest distance of an effector's end from its target on the contact's
+    full-weight frames, by an FK here."""
+    end = motion_fk(sk, motion).end * sk.metres_per_unit
+    worst = 0.0
+    for c in contacts:
+        full = np.asarray(c.weights()) >= 1.0 - 1e-12
+        f = np.asarray(c.frames)[full]
+        if len(f):
+            d = np.linalg.norm(end[f, sk.index[c.effector]] - np.asarray(c.target)[full], axis=1)
+            worst = max(worst, float(d.max()))
+    return worst
+
+
 @pytest.mark.parametrize("target", ["01.asf", "03.asf", "longer legs"])
 def test_walk_retargeted_with_plants_and_a_hand_target(target, sk02, walk):
+    """The plants retarget_clip moves onto the target, solved there with a hand target as
+    the pipeline's solve stage does (the job's contacts first, then the plants)."""
     dst = _targets(target)
     plain = transfer(sk02, walk, dst).motion
     hand_m = motion_fk(dst, plain).end[:, dst.index["lhand"]] * dst.metres_per_unit
     frames = np.arange(100, 201)
     hand = ContactTargets("lhand", "lclavicle", frames, hand_m[frames] + [0.05, 0.08, 0.03], name="lhand")
+    moved, report, plants = retarget_clip(sk02, walk, dst, RetargetConfig("target.asf"), FeetConfig(enabled=True))
+    assert len(plants.pins) >= 4  # a 2.9 s walk: three steps per foot
+    source = feet.detect(sk02, walk, FeetConfig(enabled=True))
+    assert plants.ground_m == source.ground_m  # the floor is the source's, where the feet were planted
+    assert report["foot_travel_source_m"] == feet.clip_skate(sk02, walk, source)["travel_m"]
     solver = SolverConfig()
-    out, report = retarget_clip(sk02, walk, dst, RetargetConfig("target.asf"), FeetConfig(enabled=True), solver,
-                                contacts=[hand])
-    c = report["contacts"]
-    assert c["plants"] >= 4  # a 2.9 s walk: three steps per foot
+    everything = [hand] + list(plants.contacts)
+    out = solve(dst, moved, everything, solver).motion
     # planted feet: skate below 1 cm per plant, and much less than before the IK
-    assert all(p["travel_m"] < 0.01 for p in c["foot_skate_after"]), c["foot_skate_after"]
-    assert c["foot_skate_after_m"] < 0.2 * c["foot_skate_before_m"]
+    before, after = feet.foot_skate(dst, moved, plants), feet.foot_skate(dst, out, plants)
+    assert all(p["travel_m"] < 0.01 for p in after["plants"]), after["plants"]
+    assert after["total_m"] < 0.2 * before["total_m"]
     # every contact (plants and the hand) within epsilon on its full-weight frames, checked by FK here
     end = motion_fk(dst, out).end * dst.metres_per_unit
     np.testing.assert_array_less(np.linalg.norm(end[frames, dst.index["lhand"]] - hand.target, axis=1),
                                  solver.epsilon * (1 + 1e-9))
-    assert c["max_error_m"] <= solver.epsilon * (1 + 1e-9)
-    assert {e["name"] for e in c["errors"]} >= {"lhand"}
+    assert _worst_full_weight_error_m(dst, out, everything) <= solver.epsilon * (1 + 1e-9)
     # planted feet do not go below the floor
-    assert c["min_foot_height_m"] >= -solver.epsilon
+    held = [p for p in plants.plants if p.status == "pinned"]
+    lowest = min(end[p.first:p.last + 1, dst.index[p.bone], 1].min() for p in held) - plants.ground_m
+    assert lowest >= -solver.epsilon
     # free (swing) frames are not constrained: the toes dip at most 1 cm deeper than the source's do
     src_end = motion_fk(sk02, walk).end * sk02.metres_per_unit
     for name in ("ltoes", "rtoes"):
         assert end[:, dst.index[name], 1].min() >= src_end[:, sk02.index[name], 1].min() - 0.01
-    assert c["min_foot_height_all_frames_m"] == pytest.approx(
-        min(end[:, dst.index[n], 1].min() for n in ("ltoes", "rtoes")) - c["ground_m"], abs=1e-12)
     ratio = report["limb_length_ratio"]
     if target == "longer legs":
         assert ratio["left leg"] == pytest.approx(1.2) and ratio["left arm"] == pytest.approx(1.0)
         assert report["scale"] > 1.15
-    assert isinstance(Retargeted(out, report).report, dict)
 
 
-def test_without_contacts_only_the_transfer_runs(sk02, walk_part):
+def test_without_feet_only_the_transfer_runs(sk02, walk_part):
     dst = longer_legs(sk02)
     res = retarget_clip(sk02, walk_part, dst, RetargetConfig("t.asf", scale=1.1))
-    assert isinstance(res, Retargeted) and "contacts" not in res.report
-    np.testing.assert_array_equal(res.motion.angles, transfer(sk02, walk_part, dst, scale=1.1).motion.angles)
-    assert res.report["scale"] == 1.1
+    assert isinstance(res, Retargeted) and res.plants is None
+    plain = transfer(sk02, walk_part, dst, scale=1.1)
+    np.testing.assert_array_equal(res.motion.angles, plain.motion.angles)
+    np.testing.assert_array_equal(res.motion.root, plain.motion.root)
+    assert res.report == transfer_report(sk02, dst, plain) and res.report["scale"] == 1.1
+
+
+def test_the_pipeline_retargets_through_retarget_clip(tmp_path, sk02):
+    """The load stage's clip, plants and summary.retarget record are retarget_clip's."""
+    dst = longer_legs(sk02)
+    write_asf(dst, tmp_path / "legs.asf")
+    table = {"input": {"clips": str(cmu_path("02_01.amc")), "skeleton": str(cmu_path("02.asf"))},
+             "feet": {"enabled": True}, "retarget": {"skeleton": str(tmp_path / "legs.asf")}}
+    cfg = config_from_dict(table, tmp_path)
+    loaded = stages.load(stages.ClipTask("02_01", str(cmu_path("02_01.amc")), str(cmu_path("02.asf"))), cfg)
+    target = read_asf(tmp_path / "legs.asf")
+    motion, report, plants = retarget_clip(sk02, read_amc(cmu_path("02_01.amc"), sk02), target, cfg.retarget, cfg.feet)
+    np.testing.assert_array_equal(loaded.motion.angles, motion.angles)
+    np.testing.assert_array_equal(loaded.motion.root, motion.root)
+    assert loaded.retarget == report and "foot_skate_source_mps" in report
+    assert [(p.name, p.first, p.last, p.status) for p in loaded.plants.plants] == \
+        [(p.name, p.first, p.last, p.status) for p in plants.plants]
+    for a, b in zip(loaded.plants.contacts, plants.contacts):
+        np.testing.assert_array_equal(a.target, b.target)
 
 
 def test_move_contacts_scales_horizontally_and_keeps_floor(sk02):

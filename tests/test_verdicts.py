@@ -218,12 +218,14 @@ def test_a_reason_names_the_worst_contacts_first_and_counts_the_rest():
 
 
 def test_progress_lines_show_review_clips_with_their_reason(capsys):
-    from retarget.pipeline.runner import make_progress
+    from retarget.pipeline.progress import make_progress
+    from retarget.pipeline.summary import ClipSummary
 
-    rows = [{"clip": "a", "status": "ok", "reason": "", "frames": 10, "timings": {"total": 0.5}},
-            {"clip": "b", "status": "review", "reason": "contact lhand met on 3 of 9 frames (6 rolled back, worst 0.2 m)",
-             "frames": 12, "timings": {"total": 0.25}},
-            {"clip": "c", "status": "failed", "reason": "c.amc:3: bad [x]", "frames": 0}]
+    rows = [ClipSummary("a", "a.amc", "s.asf", "h:1", "ok", frames=10, timings={"total": 0.5}),
+            ClipSummary("b", "b.amc", "s.asf", "h:1", "review",
+                        reason="contact lhand met on 3 of 9 frames (6 rolled back, worst 0.2 m)", frames=12,
+                        timings={"total": 0.25}),
+            ClipSummary("c", "c.amc", "s.asf", "h:1", "failed", reason="c.amc:3: bad [x]")]
     for tty in (False, True):
         with make_progress(3, tty=tty) as bar:
             for r in rows:

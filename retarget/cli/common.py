@@ -6,6 +6,7 @@ import contextlib
 import os
 import sys
 import warnings
+from enum import Enum
 from pathlib import Path
 
 from ..errors import ConfigError, RetargetError
@@ -14,6 +15,13 @@ from .direct import typer  # imported on first use: `retarget run` starts withou
 EXIT_OK = 0
 EXIT_FAILED = 1  # some clip (or the one input) failed
 EXIT_USAGE = 2  # bad command line or pipeline file
+
+
+class Units(str, Enum):
+    """``--units``: lengths in the file's own units or in metres (``retarget fk``, ``retarget export``)."""
+
+    file = "file"
+    m = "m"
 
 
 def fail(message: str, code: int) -> None:

@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from ..acclaim import atomic_write_text, format_asf, write_amc
+from ..acclaim import format_asf, write_amc
+from ..atomic import atomic_write_text
 from ..bvh import is_bvh, units_note, write_bvh
 from ..clips import read_clip
 from ..errors import ConfigError
-from .common import EXIT_USAGE, check_out_file, fail, friendly_errors
-
-
-class Units(str, Enum):
-    file = "file"
-    m = "m"
+from .common import EXIT_USAGE, Units, check_out_file, fail, friendly_errors
 
 
 def export(

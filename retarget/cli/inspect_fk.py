@@ -4,25 +4,20 @@ from __future__ import annotations
 
 import io
 import math
-from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import numpy as np
 import typer
 
-from ..acclaim import atomic_write_bytes, atomic_write_text, read_amc
+from ..acclaim import read_amc
+from ..atomic import atomic_write_bytes, atomic_write_text
 from ..bvh import is_bvh, read_bvh, units_note
 from ..clips import read_clip, read_skeleton_file
 from ..errors import SkeletonError
 from ..kinematics import motion_fk
 from ..names import resolve_bone
-from .common import EXIT_USAGE, check_out_file, fail, friendly_errors, parse_frames
-
-
-class Units(str, Enum):
-    file = "file"
-    m = "m"
+from .common import EXIT_USAGE, Units, check_out_file, fail, friendly_errors, parse_frames
 
 
 def _bvh_pair(skeleton: Path, clip: Optional[Path]) -> Optional[Path]:

@@ -27,7 +27,8 @@ def run(
     command line or pipeline file.
     """
     from ..clips import units_lines
-    from ..pipeline.runner import make_progress, prepare, run_job
+    from ..pipeline.progress import make_progress
+    from ..pipeline.runner import prepare, run_job
 
     if workers is not None and workers < 1:
         fail(f"--workers: must be >= 1, got {workers}", EXIT_USAGE)

@@ -114,3 +114,10 @@ class Activity:
         for k, m in enumerate(rows):  # O(N x distinct rows)
             out[self.frame[kind == k]] |= m
         return out
+
+
+def activity(contacts: Sequence, T: int) -> Activity:
+    """Which contact is active on which frame: the active (frame, contact) pairs, each with
+    its row (index into the contact's arrays), stored sparsely (:class:`Activity`: O(T + N)
+    for N pairs, not a (T, C) table: every foot plant is a contact of its own)."""
+    return Activity.of(contacts, T)

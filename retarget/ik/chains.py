@@ -15,8 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..kinematics import dof_table
-from ..skeleton import ROTATION_DOFS, Skeleton
+from ..kinematics import dof_table, fk_plan
+from ..skeleton import Skeleton
 
 
 class Problem(NamedTuple):
@@ -63,14 +63,9 @@ class Problem(NamedTuple):
         return np.unique(np.concatenate([np.asarray(c) for c in self.chain_slots]))
 
 
-def chain_bones(sk: Skeleton, start: str, effector: str) -> list[int]:
-    """Bone indices ``start .. effector``; a start that is not an ancestor raises SkeletonError."""
-    return sk.chain(start, effector)
-
-
 def build_problem(sk: Skeleton, chains) -> Problem:
     """The problem for contacts given as ``[(start, effector), ...]`` solved together."""
-    paths = [chain_bones(sk, s, e) for s, e in chains]
+    paths = [sk.chain(s, e) for s, e in chains]  # a start that is not an ancestor: SkeletonError
     on_chain = sorted({b for p in paths for b in p})
     fk = set(on_chain)
     for b in on_chain:
@@ -83,18 +78,12 @@ def build_problem(sk: Skeleton, chains) -> Problem:
     bones = np.array(sorted(fk, key=lambda j: (int(sk.depth[j]), j)), dtype=np.int64)
     slot = {int(b): i for i, b in enumerate(bones)}
     parent_slot = np.array([slot.get(int(sk.parents[b]), -1) for b in bones], dtype=np.int64)
-    Ct = np.swapaxes(sk.C, -1, -2).copy()
-    Ct[0] = np.eye(3)
-    D = np.empty((len(bones), 3, 3))
-    for i, b in enumerate(bones):
-        D[i] = sk.C[0] if b == 0 else Ct[sk.parents[b]] @ sk.C[b]
-    u = sk.length[bones, None] * np.einsum("bij,bj->bi", Ct[bones], sk.direction[bones])
-    table = [(j, a) for j, a in dof_table(sk) if j in slot]
-    col = {bd: i for i, bd in enumerate(table)}
-    steps = []
-    for b in bones:
-        rot = [ROTATION_DOFS.index(d.lower()) for d in sk.dofs[b] if d.lower() in ROTATION_DOFS]
-        steps.append(tuple((k, col[(int(b), k)]) for k in reversed(rot)))
+    plan = fk_plan(sk)  # the skeleton FK's constant terms, restricted to these bones
+    D, u = plan.D[bones], plan.u[bones]
+    full = dof_table(sk)
+    table = [(j, a) for j, a in full if j in slot]
+    col = {c: i for i, c in enumerate(c for c, (j, _) in enumerate(full) if j in slot)}  # full -> problem column
+    steps = [tuple((k, col[c]) for k, c in plan.steps[b]) for b in bones]
     variables = np.array(table, dtype=np.int64).reshape(-1, 2)
     var_slot = np.array([slot[j] for j, _ in table], dtype=np.int64)
     chain_set = set(on_chain)

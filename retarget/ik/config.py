@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..settings import above, at_least, at_most, check_record, integer, one_of, real, setting
 from ..skeleton import Motion
 
 if TYPE_CHECKING:
@@ -23,34 +23,6 @@ STEP_RANGE = (1e-3, 2.0)
 MAX_EPSILON_M = 10.0
 MAX_ITERATIONS = 10_000
 DAMPING_RANGE_M = (1e-6, 10.0)  # or exactly 0 (no damping)
-
-
-def _positive(key: str, value, integer: bool = False, allow_zero: bool = False):
-    kind = (int,) if integer else (int, float)
-    if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value):
-        what = "an integer" if integer else "a number"
-        raise ConfigError(key, f"must be {what}, got {value!r}", value=value)
-    if value < 0 or (value == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ConfigError(key, f"must be {bound}, got {value!r}", value=value)
-
-
-def _at_most(key: str, value, limit, unit: str = ""):
-    if value > limit:
-        raise ConfigError(key, f"must be at most {limit:g}{unit}, got {value!r}", value=value)
-
-
-def _at_least(key: str, value, limit, unit: str = "", zero: bool = False):
-    if value < limit and not (zero and value == 0):
-        raise ConfigError(key, f"must be at least {limit:g}{unit}{' (or 0)' if zero else ''}, got {value!r}",
-                          value=value)
-
-
-def _choice(key: str, value, choices):
-    if value not in choices:
-        raise ConfigError(
-            key, f"unknown value {value!r}; choices: {', '.join(choices)}", value=value, choices=choices
-        )
 
 
 @dataclass(frozen=True)
@@ -69,28 +41,19 @@ class SolverConfig:
     chunk_frames : frames solved together in one batch (bounds memory)
     """
 
-    method: str = "dls"
-    step: float = 1.0
-    epsilon: float = 0.001
-    max_iterations: int = 100
-    joint_limits: str = "hold"
-    damping: float = 0.05
-    chunk_frames: int = 2048
+    SECTION: ClassVar[str] = "solver"
+
+    method: str = setting("dls", one_of(METHODS))
+    step: float = setting(1.0, real(), above(0), at_least(STEP_RANGE[0], worded=True), at_most(STEP_RANGE[1]))
+    epsilon: float = setting(0.001, real(), above(0), at_most(MAX_EPSILON_M, " [m]"))
+    max_iterations: int = setting(100, integer(), above(0), at_most(MAX_ITERATIONS))
+    joint_limits: str = setting("hold", one_of(LIMIT_POLICIES))
+    damping: float = setting(0.05, real(), at_least(0), at_least(DAMPING_RANGE_M[0], " [m]", worded=True, or_zero=True),
+                             at_most(DAMPING_RANGE_M[1], " [m]"))
+    chunk_frames: int = setting(2048, integer(), above(0))
 
     def __post_init__(self):
-        _choice("solver.method", self.method, METHODS)
-        _choice("solver.joint_limits", self.joint_limits, LIMIT_POLICIES)
-        _positive("solver.step", self.step)
-        _at_least("solver.step", self.step, STEP_RANGE[0])
-        _at_most("solver.step", self.step, STEP_RANGE[1])
-        _positive("solver.epsilon", self.epsilon)
-        _at_most("solver.epsilon", self.epsilon, MAX_EPSILON_M, " [m]")
-        _positive("solver.max_iterations", self.max_iterations, integer=True)
-        _at_most("solver.max_iterations", self.max_iterations, MAX_ITERATIONS)
-        _positive("solver.damping", self.damping, allow_zero=True)
-        _at_least("solver.damping", self.damping, DAMPING_RANGE_M[0], " [m]", zero=True)
-        _at_most("solver.damping", self.damping, DAMPING_RANGE_M[1], " [m]")
-        _positive("solver.chunk_frames", self.chunk_frames, integer=True)
+        check_record(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,6 +131,15 @@ class Solution:
     jitter: dict = field(default_factory=dict)
     warm_started: np.ndarray | None = None
     steps: Steps | None = None
+
+
+def blended_goal(p_input_m: np.ndarray, weight: np.ndarray, target_m: np.ndarray) -> np.ndarray:
+    """The goal of a contact: ``p_in + w (target - p_in)`` [m], blended from the input
+    position of its effector by its weight (0 = the input, 1 = the target).
+
+    p_input_m, target_m : (..., 3) [m]; weight : (...) in [0, 1]; returns (..., 3) [m]
+    """
+    return p_input_m + weight[..., None] * (target_m - p_input_m)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

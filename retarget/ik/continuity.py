@@ -177,7 +177,7 @@ class Steps:
 
     def beyond(self) -> float:
         """[m] the excess over TOLERANCE_M, summed over the clip's transitions."""
-        return float(np.maximum(self.excess - TOLERANCE_M, 0.0).sum())
+        return beyond(self.excess)
 
     def max_added(self) -> float:
         """[m] the largest step beyond the goals (0 when none exceeds them)."""
@@ -190,3 +190,11 @@ def max_added_step(sk: Skeleton, original: Motion, final: Motion, contacts: Sequ
     them); ``p_in_m``, ``p_out_m`` as :func:`excess_steps`."""
     ex = excess_steps(sk, original, final, contacts, p_in_m, p_out_m)
     return float(max(ex.max(), 0.0)) if len(ex) else 0.0
+
+
+def beyond(excess: np.ndarray) -> float:
+    """[m] how far, summed, transitions step beyond their goals by more than TOLERANCE_M.
+
+    excess : (n,) [m] added steps (:func:`excess_steps`, or a run of them)
+    """
+    return float(np.maximum(excess - TOLERANCE_M, 0.0).sum())

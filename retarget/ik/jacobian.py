@@ -9,6 +9,10 @@ is applied (the intermediate Euler axis), so the Jacobian column of a dof is
     J[:, v] = axis_v x (p - joint_v)          [file units / rad]
 
 for a point ``p`` moved by the dof (``joint_v`` = start of the dof's bone), 0 otherwise.
+
+The chain FK starts from a fixed :class:`Base`: the input pose of the bones whose parent
+lies outside the problem's FK set. One builder makes it (:func:`input_base`, from a
+chain FK along the root paths), for the solver's pool and for :func:`problem_jacobian`.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import RetargetError
-from ..kinematics import Pose, apply_dof_rotations, dof_table, forward_kinematics
+from ..kinematics import apply_dof_rotations, dof_table, forward_kinematics
 from ..skeleton import Skeleton
 from .chains import Problem, build_problem
 
@@ -47,29 +51,47 @@ class Base(NamedTuple):
     H: np.ndarray
     start: np.ndarray
 
-    def take(self, keep: np.ndarray) -> "Base":
-        return Base(self.H[..., keep], self.start[..., keep])
-
 
 def base_slots(pr: Problem) -> np.ndarray:
+    """(S,) int, the slots whose parent lies outside the FK set (each gets a :class:`Base` entry)."""
     return np.flatnonzero(pr.parent_slot < 0)
 
 
-def base_from_pose(sk: Skeleton, pr: Problem, pose: Pose) -> Base:
-    """The :class:`Base` of a chunk from its input pose (frames-first ``Pose``)."""
+def root_base(sk: Skeleton, root: np.ndarray) -> Base:
+    """The :class:`Base` of the root alone (slot 0 of a problem rooted at the root), for F frames.
+
+    root : (F, 3) [file units] the motion's root translation on those frames
+    """
+    F = len(root)
+    return Base(np.broadcast_to(sk.C[0].T[None, :, :, None], (1, 3, 3, F)), (sk.position + root).T[None])
+
+
+def input_base(sk: Skeleton, pr: Problem, pre: Problem, root: np.ndarray, q_pre: np.ndarray,
+               H: np.ndarray | None = None, start: np.ndarray | None = None) -> tuple[Base, ChainPose]:
+    """The :class:`Base` of ``pr`` on F frames of the input pose, from one chain FK of ``pre``.
+
+    pre : the Problem of ``root -> effector`` for every chain of ``pr`` (its FK set holds
+        every ancestor of the chains, so every base slot's parent)
+    root : (F, 3) [file units] the root translation; q_pre : (n', F) [rad] ``pre``'s columns
+    H, start : (S, 3, 3, F) and (S, 3, F) arrays to write the base into (None: new ones)
+    returns : the Base, and the chain pose of ``pre`` it was taken from
+    """
+    rb = root_base(sk, root)
+    fk = chain_fk(pre, rb, q_pre)
+    slot = {int(b): i for i, b in enumerate(pre.bones)}
     slots = base_slots(pr)
-    F = pose.start.shape[0]
-    H = np.empty((len(slots), 3, 3, F))
-    start = np.empty((len(slots), 3, F))
+    F = q_pre.shape[-1]
+    H = np.empty((len(slots), 3, 3, F)) if H is None else H
+    start = np.empty((len(slots), 3, F)) if start is None else start
     for i, s in enumerate(slots):
         b = int(pr.bones[s])
         if b == 0:
-            H[i] = sk.C[0].T[:, :, None]
-        else:
-            A = pose.rotation[:, int(sk.parents[b])] @ sk.C[b]  # (F, 3, 3) = W_p C_b
-            H[i] = A.transpose(2, 1, 0)
-        start[i] = pose.start[:, b].T
-    return Base(H, start)
+            H[i], start[i] = rb.H[0], rb.start[0]
+        else:  # (W_p C_b)^T = (C_p^T C_b)^T (W_p C_p)^T
+            ps = slot[int(sk.parents[b])]
+            np.dot(pr.D[s].T, fk.H[ps].reshape(3, 3 * F), out=H[i].reshape(3, 3 * F))
+            start[i] = fk.end[ps]
+    return Base(H, start), fk
 
 
 def check_supported(sk: Skeleton, pr: Problem, motion) -> None:
@@ -170,9 +192,10 @@ def problem_jacobian(sk: Skeleton, root, angles, chains):
     Columns of linking bones (not on any chain) are included; the solver holds them.
     """
     pr = build_problem(sk, chains)
+    pre = build_problem(sk, [("root", effector) for _, effector in chains])
     angles = np.asanyarray(angles, dtype=np.float64)
-    pose = forward_kinematics(sk, root, angles)
-    base = base_from_pose(sk, pr, pose)
+    q_pre = np.ascontiguousarray(angles[:, pre.variables[:, 0], pre.variables[:, 1]].T)
+    base, _ = input_base(sk, pr, pre, np.asanyarray(root, dtype=np.float64), q_pre)
     q = angles[:, pr.variables[:, 0], pr.variables[:, 1]].T.copy()
     fk = chain_fk(pr, base, q)
     return contact_jacobian(pr, fk).transpose(2, 0, 1), pr.variables, pr

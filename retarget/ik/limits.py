@@ -43,14 +43,15 @@ def column_limits(sk: Skeleton, variables: np.ndarray) -> np.ndarray:
     return lim
 
 
-def locked(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, descent: np.ndarray) -> np.ndarray:
-    """Dofs on a bound that the solver would push further out, (n, F) bool.
+def outward(at_lo: np.ndarray, at_hi: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Dofs on a bound that ``direction`` would push further out, (n, F) bool.
 
-    descent : (n, F), the error-reducing direction ``J^T e``. Such dofs are dropped from
-    the next step's Jacobian so they do not keep fighting the solver; a dof whose
-    descent points back inside is released again.
+    at_lo, at_hi : (n, F) bool, the dof sits on its lower / upper bound (within
+    ON_BOUND_RAD); direction : (n, F), a step or the error-reducing direction ``J^T e``.
+    The solver drops such dofs from the next step's Jacobian, so they do not keep
+    fighting it; a dof whose descent points back inside is released again.
     """
-    return ((q <= lo + ON_BOUND_RAD) & (descent < 0)) | ((q >= hi - ON_BOUND_RAD) & (descent > 0))
+    return (at_lo & (direction < 0)) | (at_hi & (direction > 0))
 
 
 def violations(angles: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float = 1e-9) -> np.ndarray:

@@ -8,7 +8,7 @@ bone passing through a small obstacle is seen, not only bone centres.
 each contact's goal, from the most violating point of that contact's chain.
 ``bone`` mode: each chain bone's closest point becomes a secondary task row
 ``normal^T J_point dq = threshold - dist``, solved in the exact null space of the
-contacts (the target margin fades once a frame is clear; see retarget.ik.solve).
+contacts (the target margin fades once a frame is clear; see retarget.ik.loop).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from typing import NamedTuple
 import numpy as np
 
 from ..kinematics import forward_kinematics
-from ..obstacles.segments import bone_clearance
 from ..skeleton import Skeleton
 from .chains import Problem
 
@@ -55,6 +54,8 @@ def closest_per_bone(obstacles, start: np.ndarray, end: np.ndarray, mpu: float, 
     if not obstacles or K == 0:
         inf = np.full((K, F), np.inf)
         return Closest(-inf, inf, np.zeros((K, 3, F)), np.array(start), np.zeros((K, F)))
+    from ..obstacles.segments import bone_clearance  # here: a job without obstacles never loads them
+
     r = bone_clearance(start.transpose(2, 0, 1) * mpu, end.transpose(2, 0, 1) * mpu, obstacles, cutoff=cutoff)
     thr = np.array([ob.threshold for ob in obstacles] + [0.0], dtype=np.float64)[r.obstacle]  # -1: none
     return Closest(
@@ -83,6 +84,8 @@ def bone_clearances(sk: Skeleton, motion, bones, obstacles, chunk: int = 4096) -
     keep = np.flatnonzero(sk.length[bones] > 0)
     if not obstacles or len(keep) == 0:
         return out
+    from ..obstacles.segments import bone_clearance
+
     mpu = sk.metres_per_unit
     for a in range(0, T, chunk):
         sl = slice(a, min(T, a + chunk))

@@ -8,12 +8,22 @@ sides). Everything is in metres, in the ASF/AMC world (Y up for CMU).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
+from ..settings import Rule, rule
+
 REPULSIONS = ("bone", "seed")
 DEFAULT_THRESHOLD_M = 0.10
+#: The rules of an obstacle's values, written once: an object built from Python raises
+#: ValueError("sphere radius must be > 0 [m], got 0"), an ``[[obstacles]]`` entry a
+#: ConfigError naming its key (``obstacles/config.py``).
+LENGTH_M = rule(lambda v: math.isfinite(v) and v > 0, "must be > 0 [m]")
+THRESHOLD_M = rule(lambda v: math.isfinite(v) and v >= 0, "must be >= 0 [m]")
+EXTENT_M = rule(lambda v: all(x > 0 for x in v), "must be > 0 on every axis [m]")
+NONZERO = Rule(lambda v: any(x != 0 for x in v), "must be non-zero")
 BONE_RADIUS_M = 0.03
 SAMPLES_PER_BONE = 8
 
@@ -85,8 +95,8 @@ class Obstacle:
     repulsion: str
 
     def _check_common(self):
-        if not (np.isfinite(self.threshold) and self.threshold >= 0):
-            raise ValueError(f"obstacle {self.name!r}: threshold must be >= 0 [m], got {self.threshold!r}")
+        if not THRESHOLD_M.passes(self.threshold):
+            raise ValueError(f"obstacle {self.name!r}: threshold {THRESHOLD_M.message(self.threshold)}")
         if self.repulsion not in REPULSIONS:
             raise ValueError(
                 f"obstacle {self.name!r}: unknown repulsion {self.repulsion!r}; choices: {', '.join(REPULSIONS)}"

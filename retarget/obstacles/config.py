@@ -10,53 +10,120 @@ in, as for contacts: names or fnmatch patterns, default every clip); meshes also
 
 from __future__ import annotations
 
+import dataclasses
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from ..clips import applies_to, clip_patterns
+from ..clips import CLIP_PATTERNS, applies_to
 from ..errors import ConfigError, ParseError
 from ..rotations import euler_matrix
-from .base import DEFAULT_THRESHOLD_M, REPULSIONS, Obstacle
+from ..settings import (Convert, Each, Rule, Setting, check_table, declared, finite, keys_of, nonempty_string,
+                        one_of, resolve_path, rule, setting)
+from .base import DEFAULT_THRESHOLD_M, EXTENT_M, LENGTH_M, NONZERO, REPULSIONS, THRESHOLD_M, Obstacle
 from .mesh import ENGINES, load_mesh
 from .primitives import Box, Capsule, Plane, Sphere
 
 SHAPES = ("mesh", "sphere", "box", "capsule", "plane")
-COMMON_KEYS = ("threshold", "repulsion", "name", "clips")
-MESH_KEYS = ("translate", "rotate", "scale", "engine")
-SHAPE_KEYS = {
-    "sphere": {"center": "vec", "radius": "pos"},
-    "box": {"center": "vec", "size": "vec", "rotate": "vec"},
-    "capsule": {"a": "vec", "b": "vec", "radius": "pos"},
-    "plane": {"point": "vec", "normal": "vec"},
-}
-REQUIRED = {"sphere": ("center", "radius"), "box": ("center", "size"), "capsule": ("a", "b", "radius"),
-            "plane": ("point", "normal")}
 
 
-def _number(key: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise ConfigError(key, f"must be a finite number, got {value!r}", value=value)
-    return float(value)
+def _floats(v) -> np.ndarray:
+    return np.array([float(x) for x in v])
 
 
-def _vector(key: str, value) -> np.ndarray:
-    if not isinstance(value, (list, tuple)) or len(value) != 3:
-        raise ConfigError(key, f"must be a list of 3 numbers, got {value!r}", value=value)
-    return np.array([_number(f"{key}[{i}]", v) for i, v in enumerate(value)])
+#: [x, y, z]: three finite numbers, each checked as ``key[i]``, stored as a (3,) array
+VECTOR = (rule(lambda v: isinstance(v, (list, tuple)) and len(v) == 3, "must be a list of 3 numbers"),
+          Each(finite()))
 
 
-def _unknown(key: str, table: dict, valid) -> None:
-    for k in table:
-        if k not in valid:
-            raise ConfigError(f"{key}.{k}", f"unknown key {k!r}; valid keys: {', '.join(valid)}",
-                              value=k, choices=valid)
+def _vector(*rules, missing=None):
+    return setting(dataclasses.MISSING if missing else None, *VECTOR, *rules, Convert(_floats),
+                   missing=missing, optional=False)
+
+
+def _length(missing):
+    return setting(dataclasses.MISSING, finite(), LENGTH_M, Convert(float), missing=missing)
+
+
+def _needs(shape: str, *keys: str) -> str:
+    return f"missing; {shape} needs {', '.join(keys)}"
+
+
+class SphereTable:
+    """``sphere = { center, radius }`` [m]."""
+
+    center: tuple = _vector(missing=_needs("sphere", "center", "radius"))
+    radius: float = _length(_needs("sphere", "center", "radius"))
+
+
+class BoxTable:
+    """``box = { center, size, rotate }``: [m], [m] per axis, degrees (XYZ order)."""
+
+    center: tuple = _vector(missing=_needs("box", "center", "size"))
+    size: tuple = _vector(EXTENT_M, missing=_needs("box", "center", "size"))
+    rotate: tuple | None = _vector()
+
+
+class CapsuleTable:
+    """``capsule = { a, b, radius }`` [m]: the segment a..b swept by a ball."""
+
+    a: tuple = _vector(missing=_needs("capsule", "a", "b", "radius"))
+    b: tuple = _vector(missing=_needs("capsule", "a", "b", "radius"))
+    radius: float = _length(_needs("capsule", "a", "b", "radius"))
+
+
+class PlaneTable:
+    """``plane = { point, normal }`` [m]; the normal need not be unit length."""
+
+    point: tuple = _vector(missing=_needs("plane", "point", "normal"))
+    normal: tuple = _vector(NONZERO, missing=_needs("plane", "point", "normal"))
+
+
+SHAPE_TABLES = {"sphere": SphereTable, "box": BoxTable, "capsule": CapsuleTable, "plane": PlaneTable}
+
+
+class ObstacleTable:
+    """The keys of every ``[[obstacles]]`` entry besides its one shape key."""
+
+    threshold: float = setting(DEFAULT_THRESHOLD_M, finite(), THRESHOLD_M, convert=float)
+    repulsion: str = setting("bone", one_of(REPULSIONS))
+    name: str | None = setting(None, nonempty_string())
+    clips: tuple | None = setting(None, CLIP_PATTERNS, convert=tuple)
+
+
+class _Scale(Rule):
+    """``scale``: one finite number, or a list of 3 (one per axis)."""
+
+    def __init__(self):
+        super().__init__(bool, "")
+
+    def check(self, key: str, value) -> None:
+        for r in VECTOR if isinstance(value, (list, tuple)) else (finite(),):
+            r.check(key, value)
+
+
+class MeshTable(ObstacleTable):
+    """The keys of a ``mesh = "file"`` entry: placement of the file's vertices.
+
+    translate [m], rotate [deg] (XYZ order: first x, then y, then z), scale (one number
+    or one per axis), engine (``obstacles.mesh.ENGINES``)
+    """
+
+    translate: tuple | None = _vector()
+    rotate: tuple | None = _vector()
+    scale: float | tuple = setting(1.0, _Scale(), rule(lambda v: all(x > 0 for x in v) if isinstance(v, (list, tuple)) else v > 0,
+                                                "must be > 0 (a number or 3 numbers)"),
+                           Convert(lambda v: _floats(v) if isinstance(v, (list, tuple)) else np.full(3, float(v))))
+    engine: str = setting("auto", one_of(ENGINES))
+
+
+MESH_PATH = nonempty_string("must be a file path")
 
 
 def rotation_from_degrees(key: str, value) -> np.ndarray:
     """(3, 3) rotation from ``rotate = [x, y, z]`` degrees, XYZ order (x applied first)."""
-    return euler_matrix(np.radians(_vector(key, value)), "XYZ")
+    return euler_matrix(np.radians(Setting(VECTOR, _floats).checked(key, value)), "XYZ")
 
 
 def obstacle_from_config(table: dict, base_dir: Path, index: int) -> Obstacle:
@@ -69,82 +136,40 @@ def obstacle_from_config(table: dict, base_dir: Path, index: int) -> Obstacle:
         got = ", ".join(shapes) if shapes else "none"
         raise ConfigError(key, f"needs exactly one of {', '.join(SHAPES)}; got {got}", choices=SHAPES)
     shape = shapes[0]
-    valid = (shape,) + COMMON_KEYS + (MESH_KEYS if shape == "mesh" else ())
-    _unknown(key, table, valid)
-    common = {}
-    if "threshold" in table:
-        common["threshold"] = _number(f"{key}.threshold", table["threshold"])
-        if common["threshold"] < 0:
-            raise ConfigError(f"{key}.threshold", f"must be >= 0 [m], got {table['threshold']!r}",
-                              value=table["threshold"])
-    else:
-        common["threshold"] = DEFAULT_THRESHOLD_M
-    repulsion = table.get("repulsion", "bone")
-    if repulsion not in REPULSIONS:
-        raise ConfigError(f"{key}.repulsion", f"unknown value {repulsion!r}; choices: {', '.join(REPULSIONS)}",
-                          value=repulsion, choices=REPULSIONS)
-    common["repulsion"] = repulsion
-    name = table.get("name")
-    if name is not None and (not isinstance(name, str) or not name):
-        raise ConfigError(f"{key}.name", f"must be a non-empty string, got {name!r}", value=name)
-    clip_patterns(f"{key}.clips", table.get("clips"))  # checked here; obstacle_applies reads it
+    entry = MeshTable if shape == "mesh" else ObstacleTable
+    given = check_table(entry, table, key, valid=(shape,) + keys_of(entry))
+    common = {"threshold": given.get("threshold", DEFAULT_THRESHOLD_M), "repulsion": given.get("repulsion", "bone")}
+    name = given.get("name")
     if shape == "mesh":
-        return _mesh(key, table, Path(base_dir), name, common)
+        return _mesh(key, table, given, Path(base_dir), name, common)
     spec = table[shape]
     skey = f"{key}.{shape}"
+    decl = SHAPE_TABLES[shape]
     if not isinstance(spec, dict):
-        raise ConfigError(skey, f"must be an inline table like {{ {', '.join(REQUIRED[shape])} = ... }}, got {spec!r}",
+        needs = [k for k, s in declared(decl).items() if s.missing]
+        raise ConfigError(skey, f"must be an inline table like {{ {', '.join(needs)} = ... }}, got {spec!r}",
                           value=spec)
-    _unknown(skey, spec, tuple(SHAPE_KEYS[shape]))
-    for k in REQUIRED[shape]:
-        if k not in spec:
-            raise ConfigError(f"{skey}.{k}", f"missing; {shape} needs {', '.join(REQUIRED[shape])}")
-    vals = {}
-    for k, kind in SHAPE_KEYS[shape].items():
-        if k in spec:
-            vals[k] = _vector(f"{skey}.{k}", spec[k]) if kind == "vec" else _number(f"{skey}.{k}", spec[k])
-            if kind == "pos" and vals[k] <= 0:
-                raise ConfigError(f"{skey}.{k}", f"must be > 0 [m], got {spec[k]!r}", value=spec[k])
+    vals = check_table(decl, spec, skey)
     label = name or f"{shape}{index}"
     if shape == "sphere":
         return Sphere(vals["center"], vals["radius"], name=label, **common)
     if shape == "box":
-        if np.any(vals["size"] <= 0):
-            raise ConfigError(f"{skey}.size", f"must be > 0 on every axis [m], got {spec['size']!r}",
-                              value=spec["size"])
-        R = rotation_from_degrees(f"{skey}.rotate", spec["rotate"]) if "rotate" in spec else np.eye(3)
+        R = euler_matrix(np.radians(vals["rotate"]), "XYZ") if "rotate" in vals else np.eye(3)
         return Box(vals["center"], vals["size"], R, name=label, **common)
     if shape == "capsule":
         return Capsule(vals["a"], vals["b"], vals["radius"], name=label, **common)
-    if not np.any(vals["normal"]):
-        raise ConfigError(f"{skey}.normal", "must be non-zero", value=spec["normal"])
     return Plane(vals["point"], vals["normal"], name=label, **common)
 
 
-def _mesh(key: str, table: dict, base_dir: Path, name, common):
+def _mesh(key: str, table: dict, given: dict, base_dir: Path, name, common):
     mkey = f"{key}.mesh"
     value = table["mesh"]
-    if not isinstance(value, str) or not value:
-        raise ConfigError(mkey, f"must be a file path, got {value!r}", value=value)
-    path = Path(value)
-    if not path.is_absolute():
-        path = base_dir / path
+    MESH_PATH.check(mkey, value)
+    path = resolve_path(base_dir, value)
     if not path.is_file():
         raise ConfigError(mkey, f"no such file: {path}", value=value)
-    translate = _vector(f"{key}.translate", table["translate"]) if "translate" in table else np.zeros(3)
-    rotate = _vector(f"{key}.rotate", table["rotate"]) if "rotate" in table else np.zeros(3)
-    scale = table.get("scale", 1.0)
-    if isinstance(scale, (list, tuple)):
-        scale = _vector(f"{key}.scale", scale)
-    else:
-        scale = np.full(3, _number(f"{key}.scale", scale))
-    if np.any(scale <= 0):
-        raise ConfigError(f"{key}.scale", f"must be > 0 (a number or 3 numbers), got {table.get('scale')!r}",
-                          value=table.get("scale"))
-    engine = table.get("engine", "auto")
-    if engine not in ENGINES:
-        raise ConfigError(f"{key}.engine", f"unknown value {engine!r}; choices: {', '.join(ENGINES)}",
-                          value=engine, choices=ENGINES)
+    translate, rotate = given.get("translate", np.zeros(3)), given.get("rotate", np.zeros(3))
+    scale, engine = given.get("scale", np.full(3, 1.0)), given.get("engine", "auto")
     try:
         return _load_cached(str(path.resolve()), path.stat().st_mtime_ns, tuple(translate), tuple(rotate),
                             tuple(scale), name or path.stem, common["threshold"], common["repulsion"], engine)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import DEFAULT_THRESHOLD_M, Obstacle, box_distance, unit
+from .base import DEFAULT_THRESHOLD_M, EXTENT_M, LENGTH_M, NONZERO, Obstacle, box_distance, unit
 
 PLANE_RENDER_SIZE_M = 4.0
 
@@ -27,8 +27,8 @@ def _vec(value, what: str, shape=(3,)) -> np.ndarray:
 
 def _positive(value, what: str) -> float:
     v = float(value)
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{what} must be > 0 [m], got {value!r}")
+    if not LENGTH_M.passes(v):
+        raise ValueError(f"{what} {LENGTH_M.message(value)}")
     return v
 
 
@@ -104,8 +104,8 @@ class Box(Obstacle):
     def __post_init__(self):
         object.__setattr__(self, "center", _vec(self.center, "box center"))
         size = _vec(self.size, "box size")
-        if np.any(size <= 0):
-            raise ValueError(f"box size must be > 0 on every axis [m], got {self.size!r}")
+        if not EXTENT_M.passes(size):
+            raise ValueError(f"box size {EXTENT_M.message(self.size)}")
         object.__setattr__(self, "size", size)
         R = _vec(self.rotation, "box rotation", (3, 3))
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
@@ -194,8 +194,8 @@ class Plane(Obstacle):
         object.__setattr__(self, "point", _vec(self.point, "plane point"))
         n = _vec(self.normal, "plane normal")
         norm = float(np.linalg.norm(n))
-        if norm == 0:
-            raise ValueError("plane normal must be non-zero")
+        if norm == 0:  # also for a normal too small to square: it has no direction
+            raise ValueError(f"plane normal {NONZERO.message(n)}")
         n = n / norm
         n.flags.writeable = False
         object.__setattr__(self, "normal", n)

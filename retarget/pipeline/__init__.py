@@ -9,11 +9,13 @@ See docs/pipeline.md for the file format, the output layout and the resume rule.
 
 from .config import InputConfig, PipelineConfig, RenderConfig, config_from_dict, load_pipeline
 from .outputs import dumps_toml
-from .runner import Job, JobResult, discover_clips, prepare, run_clip, run_job
+from .discovery import discover_clips
+from .runner import Job, JobResult, prepare, run_clip, run_job
 from .stages import ClipTask, check, load, render, solve, targets, write
+from .summary import ClipSummary
 
 __all__ = [
     "InputConfig", "PipelineConfig", "RenderConfig", "config_from_dict", "load_pipeline", "dumps_toml",
-    "Job", "JobResult", "discover_clips", "prepare", "run_clip", "run_job",
+    "Job", "JobResult", "ClipSummary", "discover_clips", "prepare", "run_clip", "run_job",
     "ClipTask", "load", "targets", "solve", "check", "render", "write",
 ]

@@ -10,22 +10,23 @@ folder and are stored absolute, so the record means the same thing in any proces
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import math
-import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from .. import contacts as contacts_mod
 from .. import feet as feet_mod
-from .. import obstacles as obstacles_mod
 from .. import transfer as transfer_mod
+from ..clips import FORMATS
 from ..errors import ConfigError, RetargetError
 from ..ik.config import SolverConfig
-from ..render.preview import MAX_SIZE_PX, MIN_SIZE_PX
+from ..render.files import MAX_SIZE_PX, MIN_SIZE_PX
 from ..ranges import FPS_RANGE, MAX_VALUE, METRES_PER_UNIT_RANGE
+from ..settings import check_keys, check_record, from_table, keys_of, one_of, positive, resolve_path, rule, \
+    setting, type_name, within
 from ..stability import StabilityConfig
 
 SECTIONS = ("input", "solver", "stability", "contacts", "feet", "obstacles", "retarget", "render", "output")
@@ -49,26 +50,18 @@ class InputConfig:
         from the rest pose's height (``retarget.bvh_read.guess_units``, in report.json)
     """
 
-    clips: str | None = None
-    skeleton: str | None = None
-    fps: float = 120.0
-    metres_per_unit: float | None = None
-    bvh_metres_per_unit: float | None = None
+    SECTION: ClassVar[str] = "input"
+
+    clips: str | None = setting(None)  # resolved and checked by config_from_dict (they need the file's folder)
+    skeleton: str | None = setting(None)
+    fps: float = setting(120.0, rule(lambda v: math.isfinite(v) and v > 0, "must be a number > 0"),
+                         within(*FPS_RANGE, "frames/s"))
+    # outside the range, FK in metres could overflow
+    metres_per_unit: float | None = setting(None, positive(), within(*METRES_PER_UNIT_RANGE, "m per file unit"))
+    bvh_metres_per_unit: float | None = setting(None, positive(), within(*METRES_PER_UNIT_RANGE, "m per file unit"))
 
     def __post_init__(self):
-        if not (math.isfinite(self.fps) and self.fps > 0):
-            raise ConfigError("input.fps", f"must be a number > 0, got {self.fps!r}", value=self.fps)
-        if not FPS_RANGE[0] <= self.fps <= FPS_RANGE[1]:
-            raise ConfigError("input.fps", f"must be {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} [frames/s], "
-                              f"got {self.fps!r}", value=self.fps)
-        lo, hi = METRES_PER_UNIT_RANGE
-        for key in ("metres_per_unit", "bvh_metres_per_unit"):
-            m = getattr(self, key)
-            if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m)
-                                  or m <= 0):
-                raise ConfigError(f"input.{key}", f"must be a number > 0, got {m!r}", value=m)
-            if m is not None and not lo <= m <= hi:  # outside it, FK in metres could overflow
-                raise ConfigError(f"input.{key}", f"must be {lo:g} to {hi:g} [m per file unit], got {m!r}", value=m)
+        check_record(self)
 
 
 @dataclass(frozen=True)
@@ -79,14 +72,20 @@ class OutputConfig:
         "bvh" (see ``retarget.clips``)
     """
 
-    format: str = "same"
+    SECTION: ClassVar[str] = "output"
+
+    format: str = setting("same", one_of(FORMATS))
 
     def __post_init__(self):
-        from ..clips import FORMATS
+        check_record(self)
 
-        if self.format not in FORMATS:
-            raise ConfigError("output.format", f"unknown value {self.format!r}; choices: {', '.join(FORMATS)}",
-                              value=self.format, choices=FORMATS)
+
+def _listed(v) -> str:
+    """``[640, 480]`` for a size given as a tuple too (the form a pipeline file writes it in)."""
+    try:
+        return repr(list(v))
+    except TypeError:
+        return repr(v)
 
 
 @dataclass(frozen=True)
@@ -99,18 +98,18 @@ class RenderConfig:
     video : also write preview.mp4
     """
 
-    enabled: bool = False
-    every: int = 10
-    size: tuple = (640, 480)
-    video: bool = True
+    SECTION: ClassVar[str] = "render"
+
+    enabled: bool = setting(False)
+    every: int = setting(10, rule(lambda v: not v < 1, "must be an integer >= 1"))
+    size: tuple = setting((640, 480), rule(
+        lambda v: len(v) == 2 and all(not isinstance(x, bool) and isinstance(x, int) and MIN_SIZE_PX <= x <= MAX_SIZE_PX
+                                      for x in v),
+        f"must be [width, height], integers {MIN_SIZE_PX}..{MAX_SIZE_PX}", got=_listed))
+    video: bool = setting(True)
 
     def __post_init__(self):
-        if self.every < 1:
-            raise ConfigError("render.every", f"must be an integer >= 1, got {self.every!r}", value=self.every)
-        if len(self.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int)
-                                      or not MIN_SIZE_PX <= v <= MAX_SIZE_PX for v in self.size):
-            raise ConfigError("render.size", f"must be [width, height], integers {MIN_SIZE_PX}..{MAX_SIZE_PX}, "
-                              f"got {list(self.size)!r}", value=self.size)
+        check_record(self)
 
 
 @dataclass(frozen=True)
@@ -149,41 +148,7 @@ class PipelineConfig:
         return self.feet is not None and self.feet.enabled
 
 
-# ------------------------------------------------------------------- type checks
-def _type_name(v) -> str:
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
-            list: "an array", dict: "a table"}.get(type(v), type(v).__name__)
-
-
-def _coerce(key: str, value, default, path):
-    """Check ``value`` against the type of the field's default and convert lists to tuples."""
-    def bad(want):
-        raise ConfigError(key, f"must be {want}, got {_type_name(value)} {value!r}", value=value, path=path)
-
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            bad("true or false")
-    elif isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            bad("an integer")
-    elif isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            bad("a number")
-        return float(value)
-    elif isinstance(default, str):
-        if not isinstance(value, str):
-            bad("a string")
-    elif isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)):
-            bad(f"an array like {list(default)!r}")
-        if default:
-            proto = default[0]
-            for v in value:
-                _coerce(key, v, proto, path)
-        return tuple(value)
-    return value
-
-
+# ------------------------------------------------------------------- checks
 def check_numbers(data, path, key: str = "") -> None:
     """Raise ConfigError at the first number of parsed TOML ``data`` that is not finite or
     is larger than :data:`MAX_VALUE` in magnitude, naming its key (``contacts[0].target``)."""
@@ -201,48 +166,10 @@ def check_numbers(data, path, key: str = "") -> None:
                               f"{MAX_VALUE:,.0f} in magnitude", value=data, path=path)
 
 
-def _valid_keys(cls) -> list[str]:
-    return [f.name for f in dataclasses.fields(cls) if f.init]
-
-
-def check_keys(table: dict, valid, section: str, path) -> None:
-    """Raise ConfigError for the first key of ``table`` not in ``valid``, listing the valid keys."""
-    for k in table:
-        if k not in valid:
-            raise ConfigError(f"{section}.{k}" if section else k,
-                              f"unknown key; valid keys: {', '.join(valid)}", value=k, choices=valid, path=path)
-
-
-def build_section(cls, table, section: str, path, exclude=()):
-    """Build the frozen record ``cls`` from one TOML table, checking keys and types."""
-    if not isinstance(table, dict):
-        raise ConfigError(section, f"must be a table ([{section}]), got {_type_name(table)}", value=table, path=path)
-    valid = [k for k in _valid_keys(cls) if k not in exclude]
-    check_keys(table, valid, section, path)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    kw = {}
-    for k, v in table.items():
-        f = fields[k]
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
-        kw[k] = _coerce(f"{section}.{k}", v, default, path)
-    try:
-        return cls(**kw)
-    except ConfigError as e:
-        raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
-    except (TypeError, ValueError) as e:
-        raise ConfigError(section, str(e), path=path) from None
-
-
-def _absolute(p) -> Path:
-    """An absolute, normalised path; symlinks are kept (a clip folder of links stays as named)."""
-    return Path(os.path.abspath(p))
-
-
 def _resolve(base: Path, value, key: str, path, must_exist=True) -> str:
     if not isinstance(value, str) or not value:
-        raise ConfigError(key, f"must be a file path (a string), got {_type_name(value)} {value!r}", value=value, path=path)
-    p = _absolute(base / Path(value).expanduser())
+        raise ConfigError(key, f"must be a file path (a string), got {type_name(value)} {value!r}", value=value, path=path)
+    p = resolve_path(base, value)
     if must_exist and not p.exists():
         raise ConfigError(key, f"no such file or folder: {p}", value=value, path=path)
     return str(p)
@@ -264,26 +191,26 @@ def load_pipeline(path, clips_override=None) -> PipelineConfig:
         raise ConfigError("pipeline", "not UTF-8 text, expected a TOML pipeline file", path=path) from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError("pipeline", f"invalid TOML: {e}", path=path) from None
-    path = _absolute(path)
+    path = resolve_path(".", path)
     return config_from_dict(data, path.parent, path, clips_override)
 
 
 def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None) -> PipelineConfig:
     """Validate parsed TOML ``data`` whose relative paths are relative to ``base_dir``."""
     base = Path(base_dir)
-    check_keys(data, SECTIONS, "", path)
+    check_keys(data, SECTIONS, path=path)
     for s in TABLE_SECTIONS:
         if s in data and not isinstance(data[s], dict):
-            raise ConfigError(s, f"must be a table ([{s}]), got {_type_name(data[s])}", value=data[s], path=path)
+            raise ConfigError(s, f"must be a table ([{s}]), got {type_name(data[s])}", value=data[s], path=path)
     for s in ARRAY_SECTIONS:
         if s in data and not (isinstance(data[s], list) and all(isinstance(t, dict) for t in data[s])):
             raise ConfigError(s, f"must be an array of tables ([[{s}]])", value=data[s], path=path)
     raw = copy.deepcopy(data)
 
     inp = dict(raw.get("input", {}))
-    check_keys(inp, _valid_keys(InputConfig), "input", path)
+    check_keys(inp, keys_of(InputConfig), "input", path=path)
     if clips_override is not None:
-        p = _absolute(Path(clips_override).expanduser())
+        p = resolve_path(".", clips_override)
         if not p.exists():
             raise ConfigError("--clips", f"no such file or folder: {p}", value=str(clips_override))
         inp["clips"] = str(p)
@@ -299,12 +226,11 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
             raise ConfigError("input.clips", f"expected a folder, an .amc or a .bvh file, got {c.name}", value=str(c),
                               path=path)
     raw["input"] = inp
-    input_cfg = build_section(InputConfig, inp, "input", path)
-
-    solver = build_section(SolverConfig, raw.get("solver", {}), "solver", path)
-    stability = build_section(StabilityConfig, raw.get("stability", {}), "stability", path)
-    render = build_section(RenderConfig, raw.get("render", {}), "render", path)
-    output = build_section(OutputConfig, raw.get("output", {}), "output", path)
+    input_cfg = from_table(InputConfig, inp, path)
+    solver = from_table(SolverConfig, raw.get("solver", {}), path)
+    stability = from_table(StabilityConfig, raw.get("stability", {}), path)
+    render = from_table(RenderConfig, raw.get("render", {}), path)
+    output = from_table(OutputConfig, raw.get("output", {}), path)
 
     def resolved_tables(section: str) -> list:
         tables = []
@@ -322,18 +248,8 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
             if k in raw["retarget"]:
                 raw["retarget"][k] = _resolve(base, raw["retarget"][k], f"retarget.{k}", path)
 
-    feet = None
-    if "feet" in raw:
-        try:
-            feet = feet_mod.FeetConfig.from_table(raw["feet"])
-        except ConfigError as e:
-            raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
-    retarget = None
-    if "retarget" in raw:
-        try:
-            retarget = transfer_mod.RetargetConfig.from_table(raw["retarget"], base)
-        except ConfigError as e:
-            raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
+    feet = feet_mod.FeetConfig.from_table(raw["feet"], path) if "feet" in raw else None
+    retarget = transfer_mod.RetargetConfig.from_table(raw["retarget"], base, path) if "retarget" in raw else None
 
     # every number of every section, after each key's own range (the more telling error)
     # and before any mesh or target file is loaded with them
@@ -350,7 +266,7 @@ def config_from_dict(data: dict, base_dir: Path, path=None, clips_override=None)
         try:
             contacts_mod.validate_contacts(cfg.contact_tables(), None, base)
         except ConfigError as e:
-            raise ConfigError(e.key, e.message, e.value, e.choices, path) from None
+            raise e.at(path) from None
     return cfg
 
 
@@ -365,7 +281,7 @@ def obstacles_key(cfg: PipelineConfig) -> tuple:
     files = []
     for t in cfg.obstacles:
         if isinstance(t, dict) and isinstance(t.get("mesh"), str):
-            path = Path(cfg.base_dir) / t["mesh"]
+            path = resolve_path(cfg.base_dir, t["mesh"])
             try:
                 st = path.stat()
                 files.append((str(path), st.st_size, st.st_mtime_ns))
@@ -382,12 +298,14 @@ def build_obstacles(cfg: PipelineConfig) -> tuple:
     key = obstacles_key(cfg)
     if key in _obstacles_built:
         return _obstacles_built[key]
+    from ..obstacles import obstacle_from_config  # here: a job without obstacles never loads their code
+
     out = []
     for i, t in enumerate(cfg.obstacle_tables()):
         try:
-            out.append(obstacles_mod.obstacle_from_config(t, Path(cfg.base_dir), i))
+            out.append(obstacle_from_config(t, Path(cfg.base_dir), i))
         except ConfigError as e:
-            raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
+            raise e.at(cfg.path) from None
     preload_obstacles(cfg, tuple(out))
     return _obstacles_built[key]
 
@@ -411,16 +329,12 @@ def validate_for_skeletons(cfg: PipelineConfig, skeletons) -> None:
             try:
                 contacts_mod.validate_contacts(cfg.contact_tables(), sk, Path(cfg.base_dir))
             except ConfigError as e:
-                raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
+                raise e.at(cfg.path) from None
         if cfg.feet_on:
-            _check_feet(cfg, cfg.feet, sk)
-
-
-def _check_feet(cfg, feet, sk) -> None:
-    try:
-        feet.check_skeleton(sk)
-    except ConfigError as e:
-        raise ConfigError(e.key, e.message, e.value, e.choices, cfg.path or None) from None
+            try:
+                cfg.feet.check_skeleton(sk)
+            except ConfigError as e:
+                raise e.at(cfg.path) from None
 
 
 def file_sha256(path) -> str:

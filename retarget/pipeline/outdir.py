@@ -7,7 +7,7 @@ written through a link out of it, nothing deleted that is not ours.
   process no longer running) is taken over; one from another host is not, as its
   process cannot be checked from here.
 - Temp files of atomic writes carry the run's token in their name
-  (:func:`retarget.acclaim.temp_prefix`); :func:`sweep_temporaries` deletes exactly those
+  (:func:`retarget.atomic.temp_prefix`); :func:`sweep_temporaries` deletes exactly those
   of given tokens: this run's, and those of a dead run whose lock it took over.
 - :func:`refuse_links`: before the first clip, every path the job will write is checked:
   a symlink inside OUT is followed only when it stays inside OUT, and no output file is
@@ -21,7 +21,6 @@ import errno
 import functools
 import json
 import os
-import re
 import secrets
 import socket
 import tempfile
@@ -31,18 +30,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import clips
-from ..acclaim import TEMP_TOKEN_RE, new_file_mode, temp_token_of
+from ..atomic import TEMP_RE, TEMP_TOKEN_RE, new_file_mode, temp_prefix, temp_token_of
 from ..errors import ConfigError
-from ..render.preview import FRAME_NAME, SHEET_NAME, VIDEO_NAME
+from ..render.files import FRAME_RE, SHEET_NAME, VIDEO_NAME
 from ..report_html import CLEARANCE_PLOT, ERROR_PLOT, FEET_PLOT, INDEX_NAME, OLD_PLOTS, PLOTS_DIR
 from .outputs import MARKER, inside
 
 LOCK_NAME = ".retarget.lock"
 SUMMARY_NAME = "summary.json"
 PREVIEW_DIR = "preview"
-#: A temp file of ours: ``.NAME.TOKEN-XXXXXXXX.tmp`` (``.mp4`` for a video being encoded)
-TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<token>[0-9a-f]{12})-[a-z0-9_]+\.(?:tmp|mp4)$")
-_FRAME_RE = re.compile("^" + re.escape(FRAME_NAME.split("{")[0]) + r"\d{5,}\.png$")
 PREVIEW_FILES = (VIDEO_NAME, SHEET_NAME)
 PLOT_FILES = (ERROR_PLOT, CLEARANCE_PLOT, FEET_PLOT) + tuple(OLD_PLOTS)  # and what earlier versions drew
 _READ_TRIES = 20  # x 50 ms: how long a lock that is being written may stay unreadable
@@ -209,7 +205,7 @@ class RunLock:
             self.path.unlink(missing_ok=True)
 
     def _temp(self, data: bytes) -> Path:
-        fd, tmp = tempfile.mkstemp(prefix=f".{LOCK_NAME}.{self.token}-", suffix=".tmp", dir=self.out)
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(LOCK_NAME, self.token), suffix=".tmp", dir=self.out)
         try:
             with os.fdopen(fd, "wb") as f:
                 os.fchmod(f.fileno(), new_file_mode())
@@ -261,7 +257,7 @@ class RunLock:
 
     def _take_over(self, stale: Holder) -> None:
         """Remove the lock of ``stale``, a run that is gone, unless another run took it first."""
-        grave = self.out / f".{LOCK_NAME}.{self.token}-stale.tmp"
+        grave = self.out / f"{temp_prefix(LOCK_NAME, self.token)}stale.tmp"
         try:
             os.rename(self.path, grave)  # atomic: of two runs taking over, one moves the stale lock
         except FileNotFoundError:
@@ -344,7 +340,7 @@ def sweep_temporaries(out: Path, tokens) -> list[Path]:
 # ------------------------------------------------------------------- links
 def is_preview_file(name: str) -> bool:
     """A file name a preview writes: ``frame_NNNNN.png``, ``preview.mp4``, ``contact_sheet.png``."""
-    return name in PREVIEW_FILES or bool(_FRAME_RE.match(name))
+    return name in PREVIEW_FILES or bool(FRAME_RE.match(name))
 
 
 def is_plot_file(name: str) -> bool:

@@ -1,6 +1,6 @@
 """What a job writes: atomic JSON/TOML files, the per-clip completion marker, safe names.
 
-Every file goes through :func:`retarget.acclaim.atomic_write_bytes` (temp file, fsync,
+Every file goes through :func:`retarget.atomic.atomic_write_bytes` (temp file, fsync,
 rename), so a reader -- or a resumed job -- sees a whole file or none. A clip's marker
 ``OUT/<clip>/.done.json`` is written last; it holds the sha256 of the input AMC, the ASF
 and the resolved configuration, the list of files the clip wrote and the clip's summary
@@ -19,9 +19,10 @@ import re
 from pathlib import Path
 
 from .. import clips as clips_mod
-from ..acclaim import atomic_write_bytes
+from ..atomic import atomic_write_bytes
 from ..errors import ConfigError
 from .config import PATH_KEYS, PipelineConfig, file_sha256
+from .summary import ClipSummary
 
 MARKER = ".done.json"
 # 2: summaries carry the verdict (ok | review, warnings); 3: every output's size and sha256,
@@ -311,10 +312,10 @@ def _matches(path: Path, record) -> bool:
         return False
 
 
-def read_marker(clip_dir: Path, digests: dict) -> dict | None:
+def read_marker(clip_dir: Path, digests: dict) -> ClipSummary | None:
     """The summary stored in a clip's marker when the clip is complete, else None:
-    the marker is of this version, its input digests equal ``digests`` and every output
-    it lists is on disk with its recorded size and sha256."""
+    the marker is of this version, its input digests equal ``digests``, every output
+    it lists is on disk with its recorded size and sha256, and its summary reads back."""
     m = Path(clip_dir) / MARKER
     try:
         data = json.loads(m.read_bytes())
@@ -332,15 +333,18 @@ def read_marker(clip_dir: Path, digests: dict) -> dict | None:
             return None
         if not _matches(Path(clip_dir) / f, record):
             return None
-    return data.get("summary")
+    try:
+        return ClipSummary.from_json(data.get("summary"))
+    except ValueError:  # an edited marker: the clip is redone
+        return None
 
 
-def write_marker(clip_dir: Path, digests: dict, files: list[str], summary: dict) -> None:
+def write_marker(clip_dir: Path, digests: dict, files: list[str], summary: ClipSummary) -> None:
     """The clip's marker, written last: the input digests, each output's
     :func:`output_record` (``files``: names relative to ``clip_dir``) and the summary."""
     outputs = {f: output_record(Path(clip_dir) / f) for f in sorted(files)}
     write_json(Path(clip_dir) / MARKER, {"version": MARKER_VERSION, **digests, "outputs": outputs,
-                                         "summary": summary})
+                                         "summary": summary.marker_json()})
 
 
 def remove_marker(clip_dir: Path) -> None:

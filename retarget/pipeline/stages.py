@@ -23,16 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..acclaim import atomic_write_text, read_amc, representable
+from ..acclaim import read_amc, representable
 from ..skeleton import Motion, Skeleton
 from .. import clips as clips_mod
 from .. import contacts as contacts_mod
 from .. import feet as feet_mod
-from .. import ik, render as render_mod, stability, transfer
-from ..obstacles.config import obstacle_applies
+from .. import ik, stability, transfer
 from . import config as config_mod
 from .config import PipelineConfig, build_obstacles
-from ..acclaim import atomic_write_bytes
+from ..atomic import atomic_write_bytes, atomic_write_text
 from . import outdir, verdicts
 from .outputs import dumps_toml, inside, report_bytes, resolved_dict
 
@@ -109,7 +108,7 @@ class Result:
 
     contact_error_m : [(K_c,) [m] per contact]: each of ``targets.all_contacts``' distance
         from its blended goal in the final motion on each of its ``frames``
-        (``ik.per_contact_errors``: stored per contact, not as a (T, C) table)
+        (``ik.contact_errors(...).per_contact``: stored per contact, not as a (T, C) table)
     epsilon : [m] the solver's epsilon: a contact within it of its goal is met
     (both set by :func:`check`)
     """
@@ -152,14 +151,9 @@ def load(task: ClipTask, cfg: PipelineConfig) -> Loaded:
     if cfg.retarget is not None:
         used = str(cfg.retarget.skeleton)
         out_sk = read_skeleton(used, cfg, override=False)
-        moved, source_plants, target_plants, _ = transfer.transfer_with_plants(
-            sk, motion, out_sk, cfg.retarget, cfg.feet if cfg.feet_on else None)
-        out_motion = moved.motion
-        info = transfer.transfer_report(sk, out_sk, moved, cfg.retarget.map)
-        if cfg.feet_on:
-            plants = target_plants
-            source = feet_mod.clip_skate(sk, motion, source_plants)  # the plants on the clip as captured
-            info["foot_skate_source_mps"], info["foot_travel_source_m"] = source["skate_mps"], source["travel_m"]
+        # the transfer, the source's foot plants moved onto the target, the summary.retarget record
+        out_motion, info, plants = transfer.retarget_clip(sk, motion, out_sk, cfg.retarget,
+                                                          cfg.feet if cfg.feet_on else None)
     return Loaded(task, out_sk, out_motion, sk, motion, used, info, time.perf_counter() - t0, plants)
 
 
@@ -170,7 +164,7 @@ def obstacles(cfg: PipelineConfig) -> tuple:
     return build_obstacles(cfg)
 
 
-preload_obstacles = config_mod.preload_obstacles  # the pool's initializer (runner._pool)
+preload_obstacles = config_mod.preload_obstacles  # the pool's initializer (executors._pool)
 
 
 def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
@@ -188,7 +182,11 @@ def targets(loaded: Loaded, cfg: PipelineConfig) -> Targets:
         feet = feet_mod.detect(loaded.skeleton, loaded.motion, cfg.feet, ends)
     plants = feet.contacts if feet is not None else ()
     # an obstacle's clips = [...] keeps it to the clips it is meant for, as a contact's does
-    scene = tuple(o for o, t in zip(obstacles(cfg), cfg.obstacles) if obstacle_applies(t, loaded.task.name))
+    scene = ()
+    if cfg.obstacles:  # (a job without obstacles never loads their code)
+        from ..obstacles.config import obstacle_applies
+
+        scene = tuple(o for o, t in zip(obstacles(cfg), cfg.obstacles) if obstacle_applies(t, loaded.task.name))
     return Targets(loaded, contacts, plants, scene, time.perf_counter() - t0, feet, ends)
 
 
@@ -268,7 +266,8 @@ def check(solved: Solved, cfg: PipelineConfig) -> Result:
     # Per contact, on the motion that is written (after the snap above): one FK of it.
     per_contact = checked.contact_errors_m  # the check measured them on this motion, unless it changed since
     if snapped or per_contact is None:
-        per_contact = ik.per_contact_errors(loaded.skeleton, loaded.motion, checked.motion, list(tg.all_contacts))
+        per_contact = ik.contact_errors(loaded.skeleton, loaded.motion, checked.motion,
+                                        list(tg.all_contacts)).per_contact
     if snapped:
         # the check measured the motion before the snap; the report describes the file
         # (the snap moves an angle by at most an ulp: the continuity figure stands)
@@ -314,6 +313,8 @@ def render(result: Result, cfg: PipelineConfig, clip_dir: Path) -> list[Path]:
     preview = inside(clip_dir, Path(clip_dir) / "preview")
     # a rerun must not leave frames of an older configuration; files of the user's there stay
     outdir.remove_preview(preview)
+    from .. import render as render_mod  # here: a run without previews never loads the scene code
+
     tg = result.targets
     ck = result.checked
     render_mod.configure_backend()  # PYOPENGL_PLATFORM: the user's choice, else the default (before pyrender loads)
@@ -395,12 +396,12 @@ def plot_series(result: Result) -> dict:
             "rolled_back": status == "rolled_back"}
 
 
-def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | None = None,
-          rep: dict | None = None) -> list[str]:
+def write(result: Result, cfg: PipelineConfig, clip_dir: Path, rep: dict | None = None) -> list[str]:
     """Write ``<clip>.amc`` or ``<clip>.bvh`` ([output] format, ``retarget.clips``),
     ``report.json`` and ``pipeline.toml``; returns their names.
 
-    rep : the clip's :func:`report`, when the caller has built it already
+    rep : the clip's :func:`report`, when the caller has built it already (with its
+        time); else it is built here, without one (``"seconds": null``)
     """
     clip_dir = Path(clip_dir)
     task = result.targets.loaded.task
@@ -413,7 +414,7 @@ def write(result: Result, cfg: PipelineConfig, clip_dir: Path, seconds: float | 
     for n in set(names) - set(written):  # another format's file from an earlier run
         (clip_dir / n).unlink(missing_ok=True)
     if rep is None:
-        rep = report(result, seconds)
+        rep = report(result)
     atomic_write_bytes(inside(clip_dir, clip_dir / "report.json"), report_bytes(rep))
     resolved = resolved_dict(cfg, task.amc, task.asf, relative_to=clip_dir.resolve(), clip=task.name)
     atomic_write_text(inside(clip_dir, clip_dir / "pipeline.toml"),

@@ -30,7 +30,7 @@ def contact_records(contacts, errors_m: list, status: np.ndarray, epsilon: float
 
     contacts : ContactTargets (hand contacts, then foot plants), C of them
     errors_m : [(K_c,) [m] per contact] each contact's distance from its blended goal in the
-        written motion on each of its ``frames`` (``ik.per_contact_errors``)
+        written motion on each of its ``frames`` (``ik.contact_errors(...).per_contact``)
     status : (T,) str, the frames' stability status ("ok" | "rolled_back" | "free")
     epsilon : [m] a contact is met on a frame when its error is within it
     returns : [{"name", "effector", "frames", "met", "rolled_back", "worst_error_m"}, ...];
@@ -170,10 +170,10 @@ def verdict(summary: dict, warnings=(), finite: bool = True) -> dict:
 
 
 def counts(clips) -> dict:
-    """``{"ok", "review", "failed"}``: how many clip summaries have each status."""
+    """``{"ok", "review", "failed"}``: how many clips (``summary.ClipSummary`` records) have each status."""
     out = dict.fromkeys(STATUSES, 0)
     for c in clips:
-        out[c["status"] if c["status"] in out else FAILED] += 1
+        out[c.status if c.status in out else FAILED] += 1
     return out
 
 

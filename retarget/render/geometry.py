@@ -1,7 +1,8 @@
 """Pure-numpy geometry for previews: bone transforms, the fixed camera, the floor.
 
 Nothing here touches OpenGL, so it is importable and testable without a GL context.
-The world is the ASF/AMC world (Y up for CMU) drawn in metres.
+The world is the ASF/AMC world drawn in metres, up along ``retarget.skeleton.UP_AXIS``
+(Y, as for CMU); the floor functions work in its x-z plane, at a height along Y.
 """
 
 from __future__ import annotations
@@ -10,7 +11,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-UP = np.array([0.0, 1.0, 0.0])
+from ..skeleton import UP_AXIS
+
+UP = np.eye(3)[UP_AXIS]  # the world's up (retarget.skeleton.UP_AXIS): the floor and the camera's tilt
 
 
 def segment_transforms(starts, ends, rest_length) -> np.ndarray:

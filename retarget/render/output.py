@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..acclaim import atomic_write_bytes, new_file_mode, temp_prefix
+from ..atomic import atomic_write_bytes, new_file_mode, temp_prefix
 
 BORDER_RGB = (237, 107, 0)  # amber-orange, as the rolled-back bones (scene.ROLLED_BACK)
 LABEL_BOX = (30, 30, 34)  # the dark box behind a label

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 
-import re
 from pathlib import Path
 from typing import Sequence
 
@@ -13,15 +12,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..skeleton import Motion, Skeleton
 from . import output
+from .files import FRAME_NAME, FRAME_RE, MAX_SIZE_PX, MIN_SIZE_PX, SHEET_NAME, VIDEO_NAME
 from .scene import PreviewScene, status_array
-
-FRAME_NAME = "frame_{:05d}.png"
-VIDEO_NAME = "preview.mp4"
-SHEET_NAME = "contact_sheet.png"
-_FRAME_RE = re.compile(r"^frame_\d{5,}\.png$")
-#: [px] width and height of a preview, each (``[render] size`` and ``retarget render --size``):
-#: 8192 x 8192 already takes ~4 GB and minutes per frame on a software rasterizer
-MIN_SIZE_PX, MAX_SIZE_PX = 16, 8192
 
 
 def preview_frames(n_frames: int, every: int) -> np.ndarray:
@@ -128,7 +120,7 @@ def render_preview(sk: Skeleton, motion: Motion, out_dir: Path, *, every: int = 
         video_path.unlink(missing_ok=True)
     keep = {p.name for p in written}
     for stale in out_dir.iterdir():
-        if _FRAME_RE.match(stale.name) and stale.name not in keep:
+        if FRAME_RE.match(stale.name) and stale.name not in keep:
             stale.unlink()
     caption = sheet_caption(frames, shown, motion.n_frames, int(every))
     written.append(output.write_png(out_dir / SHEET_NAME, output.contact_sheet(thumbs, caption=caption)))

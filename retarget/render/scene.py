@@ -18,7 +18,7 @@ import numpy as np
 
 from ..kinematics import motion_fk
 from ..obstacles.base import BONE_RADIUS_M
-from ..skeleton import Motion, Skeleton
+from ..skeleton import UP_AXIS, Motion, Skeleton
 from . import geometry
 from .backend import offscreen_renderer, pyrender_module
 
@@ -182,7 +182,7 @@ def plant_track(sk: Skeleton, plant, T: int, floor_y: float) -> PlantTrack:
     pin = np.zeros((T, 3))
     pin[frames] = target
     footprint = pin.copy()
-    footprint[frames, 1] = floor_y + 0.003
+    footprint[frames, UP_AXIS] = floor_y + 0.003
     idx = np.arange(T)
     starts = active & ~np.concatenate([[False], active[:-1]])
     since = np.where(active, np.maximum.accumulate(np.where(starts, idx, -1)), -1) if T else np.zeros(0, np.int64)
@@ -380,7 +380,7 @@ class PreviewScene:
         joints_all = np.concatenate(joints_all)
 
         # The floor lies just under the lowest joint of any frame.
-        self.floor_y = float(np.nanmin(joints_all[:, 1])) - JOINT_RADIUS_M
+        self.floor_y = float(np.nanmin(joints_all[:, UP_AXIS])) - JOINT_RADIUS_M
         view_points = [joints_all[:: max(1, len(joints_all) // 20000)]]
         obstacle_meshes = [o.to_trimesh() for o in obstacles]
         view_points += [np.asarray(mesh.bounds, float) for mesh in obstacle_meshes]
@@ -419,7 +419,7 @@ class PreviewScene:
                                        znear=self.camera.znear, zfar=self.camera.zfar)
             self._main_camera = scene.add(cam, pose=self.camera.pose)  # the dynamic scene's is kept
             # A key light from above the camera and a weaker fill light from the far side.
-            key = geometry.look_at(self.camera.pose[:3, 3] + np.array([0.0, 3.0, 0.0]), centre)
+            key = geometry.look_at(self.camera.pose[:3, 3] + 3.0 * geometry.UP, centre)
             scene.add(pr.DirectionalLight(color=np.ones(3), intensity=3.0), pose=key)
             fill = geometry.look_at(centre - direction * np.array([1.0, -1.0, 1.0]), centre)
             scene.add(pr.DirectionalLight(color=np.ones(3), intensity=1.0), pose=fill)
