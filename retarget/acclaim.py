@@ -1223,7 +1223,7 @@ def _source_chunks(motion: Motion, sk: Skeleton, src: AmcSource) -> Iterator[byt
     spans = [(a, min(T, a + WRITE_CHUNK_FRAMES)) for a in range(0, T, WRITE_CHUNK_FRAMES)]
 
     def changes(a: int, b: int) -> tuple:
-        """The file's values on frames [a, b), which are columns are angles, which values changed."""
+        """The file's values on frames [a, b), which of its columns are angles, which values changed."""
         new, is_angle = _columns(motion, sk, order, _frames_of(motion.root, motion.angles, motion.translation,
                                                                 motion.stretch, a, b))
         old, _ = _columns(motion, sk, order, _frames_of(src.root, src.angles, src.translation, src.stretch, a, b))
