@@ -65,13 +65,15 @@ def render(
             if out is None:
                 fail("--out/-o: needed for a single clip (the folder for its previews)", EXIT_USAGE)
             check_out_folder(out, "--out/-o")
-            _render_clip(target, clip, out, every or 10, wh or (640, 480), True if video is None else video, compare,
-                         fps, feet)
+            _render_clip(target, clip, out, every, wh, video, compare, fps, feet)
 
 
 def _render_clip(asf: Path, amc: Path, out: Path, every, size, video, compare, fps, feet=False) -> None:
-    from ..pipeline.rerender import clip_preview
+    """One clip's previews; every, size, video: None takes ``[render]``'s defaults."""
+    from ..pipeline.rerender import clip_preview, preview_settings
     from ..render import render_preview
+
+    every, size, video = preview_settings(every, size, video)
 
     clip = clip_preview(asf, amc, compare, fps, feet)
     if feet:

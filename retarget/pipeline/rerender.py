@@ -22,9 +22,15 @@ from typing import Callable
 
 from ..errors import ConfigError, ParseError, RetargetError
 from ..settings import resolve_path
+from .config import RenderConfig
 
-#: the preview settings a run's pipeline.toml may lack: every Nth frame, [width, height] px, an mp4
-DEFAULT_EVERY, DEFAULT_SIZE, DEFAULT_VIDEO = 10, (640, 480), True
+
+def preview_settings(every: int | None, size: tuple | None, video: bool | None, table: dict | None = None) -> tuple:
+    """(every, size, video) of a preview: those given, else a run's ``[render]`` ``table``'s,
+    else ``[render]``'s own defaults (:class:`~retarget.pipeline.config.RenderConfig`)."""
+    table, default = table or {}, RenderConfig()
+    return (every or int(table.get("every", default.every)), size or tuple(table.get("size", default.size)),
+            bool(table.get("video", default.video)) if video is None else video)
 
 
 class NoClipFolders(RetargetError):
@@ -204,11 +210,9 @@ def rerender_clip(clip_dir: Path, every: int | None = None, size: tuple | None =
         original = None
     status = src.status if len(src.status) == motion.n_frames else None
     obstacles, contacts, feet = decorations(cfg, clip_dir, sk, original if original is not None else motion)
+    every, size, video = preview_settings(every, size, video, table)
     paths = render_preview(
-        sk, motion, clip_dir / "preview", every=every or int(table.get("every", DEFAULT_EVERY)),
-        size=size or tuple(table.get("size", DEFAULT_SIZE)),
-        video=bool(table.get("video", DEFAULT_VIDEO)) if video is None else video,
-        obstacles=obstacles, contacts=contacts, feet=feet,
+        sk, motion, clip_dir / "preview", every=every, size=size, video=video, obstacles=obstacles, contacts=contacts, feet=feet,
         status=None if status is None else np.array(status), compare=original,
     )
     return [Path(p) for p in paths]
