@@ -282,6 +282,11 @@ def run_process(folder: Path, out: Path, *where: str) -> float:
     return wall
 
 
+def solve_check(stages: dict) -> float:
+    """[s] the summed solve + check of :func:`stage_seconds`."""
+    return stages.get("solve", 0.0) + stages.get("check", 0.0)
+
+
 def stage_seconds(out: Path) -> dict:
     """The clips' stage timings summed over the job [s] (``summary.json`` ``clips[].timings``:
     load, targets, solve, check, render, total; write = total - the others)."""
@@ -344,7 +349,7 @@ def library(source: Path, n: int, counts, runs: int, dask: bool) -> None:
         outs = {w: outputs_of(tmp / f"out{w}") for w in counts}
         for w in counts:
             wall, st = min(walls[w]), stages[w]
-            work = st.get("solve", 0.0) + st.get("check", 0.0)
+            work = solve_check(st)
             parts = ", ".join(f"{k} {st.get(k, 0.0):.1f}" for k in ("load", "targets", "solve", "check", "write"))
             print(f"workers={w}: {wall:6.1f} s  {frames / wall:6.0f} frames/s   solve + check {work:.1f} s "
                   f"summed over the clips = {work / (wall * w):.0%} of {w} x wall; wall x {w} / (solve + check) "
@@ -365,8 +370,8 @@ def library(source: Path, n: int, counts, runs: int, dask: bool) -> None:
                 st = stage_seconds(tmp / "outdask")
                 print(f"dask, {label} (scheduler + {local} worker processes x 1 thread): {wall:6.1f} s  "
                       f"{frames / wall:6.0f} frames/s = {min(walls[local]) / wall:.2f}x local {local} workers "
-                      f"(goal >= 0.9x); clips' solve + check summed {st.get('solve', 0.0) + st.get('check', 0.0):.1f} s "
-                      f"(local {stages[local].get('solve', 0.0) + stages[local].get('check', 0.0):.1f} s); "
+                      f"(goal >= 0.9x); clips' solve + check summed {solve_check(st):.1f} s "
+                      f"(local {solve_check(stages[local]):.1f} s); "
                       f"same outputs as local: {same}")
 
 
