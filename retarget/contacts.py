@@ -342,7 +342,7 @@ def blend_ramps(frames: np.ndarray, n_frames: int, blend: int):
 
 def resolve_contacts(specs, sk, motion, clip: str = "") -> list[ContactTargets]:
     """Validated specs -> ContactTargets on one clip (windows checked against its length)."""
-    from .kinematics import forward_kinematics
+    from .kinematics import motion_fk
 
     T = motion.n_frames
     where = f"clip {clip} " if clip else "the clip "
@@ -372,9 +372,7 @@ def resolve_contacts(specs, sk, motion, clip: str = "") -> list[ContactTargets]:
                 targets = np.broadcast_to(s.target, (len(frames), 3))
             else:
                 e = sk.bone(s.effector)
-                tr = None if motion.translation is None else motion.translation[lo:lo + 1]
-                st = None if motion.stretch is None else motion.stretch[lo:lo + 1]
-                pose = forward_kinematics(sk, motion.root[lo:lo + 1], motion.angles[lo:lo + 1], tr, st)
+                pose = motion_fk(sk, motion, frames=slice(lo, lo + 1))
                 targets = np.broadcast_to(pose.end[0, e] * sk.metres_per_unit, (len(frames), 3))
         f, w, src = blend_ramps(frames, T, s.blend_frames)
         out.append(ContactTargets(s.effector, s.start, f, np.array(targets[src]),

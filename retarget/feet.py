@@ -284,15 +284,13 @@ FK_CHUNK_FRAMES = 8192
 def _fk_points(sk, motion, ends, starts=()) -> tuple:
     """(T, K, 3) [file units] world END positions of the bone indices ``ends`` and (T, L, 3)
     START positions of ``starts``, from FK in chunks of FK_CHUNK_FRAMES frames."""
-    from .kinematics import forward_kinematics
+    from .kinematics import motion_fk
 
     T = motion.n_frames
     end, start = np.empty((T, len(ends), 3)), np.empty((T, len(starts), 3))
     for a in range(0, T, FK_CHUNK_FRAMES):
         sl = slice(a, min(T, a + FK_CHUNK_FRAMES))
-        tr = None if motion.translation is None else motion.translation[sl]
-        st = None if motion.stretch is None else motion.stretch[sl]
-        pose = forward_kinematics(sk, motion.root[sl], motion.angles[sl], tr, st)
+        pose = motion_fk(sk, motion, frames=sl)
         end[sl], start[sl] = pose.end[:, list(ends)], pose.start[:, list(starts)]
     return end, start
 

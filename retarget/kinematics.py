@@ -188,9 +188,18 @@ def forward_kinematics(
     )
 
 
-def motion_fk(sk: Skeleton, motion: Motion, with_axes: bool = False) -> Pose:
-    """:func:`forward_kinematics` of a Motion."""
-    return forward_kinematics(sk, motion.root, motion.angles, motion.translation, motion.stretch, with_axes)
+def motion_fk(sk: Skeleton, motion: Motion, with_axes: bool = False, frames=None, angles=None) -> Pose:
+    """:func:`forward_kinematics` of a Motion, or of some of its frames.
+
+    frames : a slice or (F,) indices of the frames to pose (None: all)
+    angles : the dofs to pose them with instead of the motion's ((F, J, 3) [rad], the
+        frames' own order), e.g. a candidate solution's
+    """
+    if frames is None:
+        frames = slice(None)
+    pick = lambda a: None if a is None else a[frames]  # noqa: E731
+    return forward_kinematics(sk, motion.root[frames], motion.angles[frames] if angles is None else angles,
+                              pick(motion.translation), pick(motion.stretch), with_axes)
 
 
 def fk_reference(sk: Skeleton, root, angles, translation=None, stretch=None) -> Pose:

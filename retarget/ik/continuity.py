@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..kinematics import forward_kinematics
+from ..kinematics import motion_fk
 from ..skeleton import Motion, Skeleton
 
 #: [m] how far a transition may step beyond its goals' own change (design section 4: 1 cm)
@@ -62,9 +62,7 @@ def bone_ends_m(sk: Skeleton, motion: Motion) -> np.ndarray:
     out = np.empty((T, sk.n_bones, 3))
     for a in range(0, T, CHUNK_FRAMES):
         sl = slice(a, min(T, a + CHUNK_FRAMES))
-        tr = None if motion.translation is None else motion.translation[sl]
-        st = None if motion.stretch is None else motion.stretch[sl]
-        out[sl] = forward_kinematics(sk, motion.root[sl], motion.angles[sl], tr, st).end
+        out[sl] = motion_fk(sk, motion, frames=sl).end
     out *= sk.metres_per_unit
     return out
 
@@ -126,9 +124,7 @@ class Steps:
         out = np.empty((len(frames), sk.n_bones, 3))
         for a in range(0, len(frames), CHUNK_FRAMES):
             idx = frames[a:a + CHUNK_FRAMES]
-            tr = None if o.translation is None else o.translation[idx]
-            st = None if o.stretch is None else o.stretch[idx]
-            out[a:a + len(idx)] = forward_kinematics(sk, o.root[idx], angles_f[a:a + len(idx)], tr, st).end
+            out[a:a + len(idx)] = motion_fk(sk, o, frames=idx, angles=angles_f[a:a + len(idx)]).end
         out *= sk.metres_per_unit
         return out
 
