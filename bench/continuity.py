@@ -57,11 +57,11 @@ def first_pass_only():
 
     class Off:
         def __enter__(self):
-            self.saved = mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS
-            mod.FINISH_ROUNDS = mod.BRANCH_ROUNDS = mod.SMOOTH_ROUNDS = 0
+            self.saved = mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS, mod.POLISH_STEPS
+            mod.FINISH_ROUNDS = mod.BRANCH_ROUNDS = mod.SMOOTH_ROUNDS = mod.POLISH_STEPS = 0
 
         def __exit__(self, *exc):
-            mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS = self.saved
+            mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS, mod.POLISH_STEPS = self.saved
 
     return Off()
 

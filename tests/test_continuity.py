@@ -80,10 +80,10 @@ def test_window_partly_out_of_reach_is_continuous_by_default(sk02, walk, far_tar
     assert (out.fallback == rolled).all()
     ex = independent_excess(sk02, walk, out.motion, ct)
     # The fallback interpolates between the stable neighbours: the hand drifts toward the
-    # target it cannot reach instead of snapping. Where the window eases out over its 5
-    # blend frames (the goal moving ~9 cm a frame) the thumb, on a longer lever than the
-    # hand, still steps ~1-2 mm beyond the 1 cm (docs/ik.md).
-    assert ex.max() <= 0.013
+    # target it cannot reach instead of snapping; where the window eases out over its 5
+    # blend frames (the goal moving ~9 cm a frame) the ramp is solved whole, so the thumb,
+    # on a longer lever than the hand, stays within the 1 cm too.
+    assert ex.max() <= continuity.TOLERANCE_M
     assert out.max_added_step_m == pytest.approx(max(ex.max(), 0.0), abs=1e-9)
     # the seed's snap is what continuity avoids: it steps decimetres beyond the goal
     snap = check(sk02, walk, sol, ct, cfg, StabilityConfig(rollback="original"))
@@ -123,12 +123,12 @@ def test_a_branch_flip_is_solved_again_from_the_neighbour(sk02):
 def solve_first_pass(sk, motion, contacts, cfg, obstacles=()):
     """The solve without its warm-started second passes (every frame from its input pose)."""
     mod = sys.modules["retarget.ik.passes"]
-    saved = mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS
-    mod.FINISH_ROUNDS = mod.BRANCH_ROUNDS = mod.SMOOTH_ROUNDS = 0
+    saved = mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS, mod.POLISH_STEPS
+    mod.FINISH_ROUNDS = mod.BRANCH_ROUNDS = mod.SMOOTH_ROUNDS = mod.POLISH_STEPS = 0
     try:
         return solve(sk, motion, contacts, cfg, obstacles)
     finally:
-        mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS = saved
+        mod.FINISH_ROUNDS, mod.BRANCH_ROUNDS, mod.SMOOTH_ROUNDS, mod.POLISH_STEPS = saved
 
 
 def test_obstacle_frames_finish_from_a_converged_neighbour(sk02, walk):
@@ -166,14 +166,16 @@ def test_a_fallback_that_reaches_the_last_frame(sk02, walk):
     assert np.isfinite(out.motion.angles).all()
 
 
-def test_an_ease_out_leaves_the_window_branch_gradually(sk02, walk, far_target_walk):
+def test_an_ease_out_leaves_the_window_branch_gradually(sk02, walk, far_target_walk, monkeypatch):
     """Without the smoothing pass the ease-out's independent solves turn from the window's
     IK branch to the input's within a few frames (~2 cm beyond the goals a step); solved
     one after the other from the previous frame's offsets scaled by the weight ratio,
-    the ramp steps within ~1 cm of its goals."""
+    the ramp steps within ~1 cm of its goals (the polish after it is off here: it has
+    its own test)."""
     ct = far_target_walk
     cfg = SolverConfig()
     mod = sys.modules["retarget.ik.passes"]
+    monkeypatch.setattr(mod, "POLISH_STEPS", 0)
     saved = mod.SMOOTH_ROUNDS
     mod.SMOOTH_ROUNDS = 0
     try:
@@ -235,3 +237,132 @@ def test_a_fallback_never_enters_an_obstacle_the_input_kept_clear_of(sk02, walk,
     assert "stay clear of an obstacle" in out.reason[at]
     # it still moved toward its neighbours: not the input pose
     assert not np.allclose(out.motion.angles[at], walk.angles[at])
+
+
+@pytest.fixture(scope="module")
+def punch(sk02):
+    return read_amc(cmu_path("02_05.amc"), sk02)
+
+
+def punch_window(sk02, punch):
+    """The right hand held 25 cm off its own path on frames 900-960 of the punch, eased
+    in and out over 5 frames at 120 frames/s (the goal moves up to 10 cm a frame)."""
+    target = ends_m(sk02, punch)[930, sk02.bone("rhand")] + np.array([0.1, 0.2, 0.1])
+    return [window("rhand", "rclavicle", punch.n_frames, 900, 960, target)]
+
+
+def test_a_fast_ramp_is_solved_whole_within_the_bound(sk02, punch, monkeypatch):
+    """Frame by frame the elbow, on a straightening arm, steps ~2 cm beyond the hand's
+    goal on the punch's 5-frame ramps; the ramps solved whole keep every bone end within
+    1 cm of the goals' own change, every frame converged and kept by the check."""
+    ct = punch_window(sk02, punch)
+    cfg = SolverConfig()
+    mod = sys.modules["retarget.ik.passes"]
+    with monkeypatch.context() as m:
+        m.setattr(mod, "POLISH_STEPS", 0)
+        rough = solve(sk02, punch, ct, cfg)
+    sol = solve(sk02, punch, ct, cfg)
+    ramps = np.r_[894:900, 960:966]  # the transitions into, over and out of both ramps
+    assert independent_excess(sk02, punch, rough.motion, ct)[ramps].max() > 0.015
+    out = check(sk02, punch, sol, ct, cfg, StabilityConfig())
+    ex = independent_excess(sk02, punch, out.motion, ct)
+    assert ex.max() <= continuity.TOLERANCE_M
+    frames = ct[0].frames
+    assert (out.status[frames] == "ok").all() and not out.fallback.any()
+    assert sol.warm_started[961:966].all() and sol.converged[frames].all()
+    # every goal met on the written pose (an FK of its own here)
+    p = ends_m(sk02, out.motion)[frames, sk02.bone("rhand")]
+    p_in = ends_m(sk02, punch)[frames, sk02.bone("rhand")]
+    goal = p_in + ct[0].weights()[:, None] * (ct[0].target - p_in)
+    assert np.linalg.norm(p - goal, axis=1).max() <= cfg.epsilon
+
+
+def test_minimax_ramp_keeps_goals_limits_and_joint_jumps(sk02, punch, monkeypatch):
+    """The ramp solve on its own: it lowers the ramp's largest excess below the bound
+    with every goal within epsilon, every dof in the limits policy's range and no dof
+    jumping further from frame to frame than the start's largest jump."""
+    from retarget.ik import ramps
+    from retarget.ik.activity import activity
+    from retarget.ik.limits import allowed_range, column_limits
+    from retarget.ik.loop import Clip
+
+    ct = punch_window(sk02, punch)
+    cfg = SolverConfig()
+    monkeypatch.setattr(sys.modules["retarget.ik.passes"], "POLISH_STEPS", 0)
+    start = solve(sk02, punch, ct, cfg).motion.angles
+    steps = continuity.Steps(sk02, punch, ct, start)
+    frames = np.arange(961, 966)
+    clip = Clip(sk02, punch, ct, cfg, [], activity(ct, punch.n_frames))
+    got = ramps.minimax_ramp(clip, start, steps.p_in, steps.allow, frames, {0})
+    assert got is not None
+    angles = np.array(start)
+    angles[frames] = got
+    span = np.arange(960, 966)  # the transitions into, over and out of the frames
+    before = independent_excess(sk02, punch, punch.with_changes(angles=start), ct)[span].max()
+    after = independent_excess(sk02, punch, punch.with_changes(angles=angles), ct)[span].max()
+    assert before > 0.015 and after < continuity.TOLERANCE_M
+    p = ends_m(sk02, punch.with_changes(angles=angles))[frames, sk02.bone("rhand")]
+    rows = np.searchsorted(ct[0].frames, frames)
+    p_in = ends_m(sk02, punch)[frames, sk02.bone("rhand")]
+    goal = p_in + ct[0].weights()[rows][:, None] * (ct[0].target[rows] - p_in)
+    assert np.linalg.norm(p - goal, axis=1).max() <= cfg.epsilon
+    chain = sk02.chain("rclavicle", "rhand")
+    var = np.array([(b, a) for b in chain for a in range(3) if sk02.dof_mask[b][a]])
+    lo, hi = allowed_range(column_limits(sk02, var)[None], punch.angles[frames][:, var[:, 0], var[:, 1]], "hold")
+    q = angles[frames][:, var[:, 0], var[:, 1]]
+    assert (q >= lo - 1e-12).all() and (q <= hi + 1e-12).all()
+    off = lambda a: a[959:967][:, var[:, 0], var[:, 1]] - punch.angles[959:967][:, var[:, 0], var[:, 1]]  # noqa: E731
+    assert np.abs(np.diff(off(angles), axis=0)).max() <= np.abs(np.diff(off(start), axis=0)).max() + 1e-9
+    # dofs off the chain are untouched
+    other = np.ones(sk02.n_bones, bool)
+    other[chain] = False
+    assert np.array_equal(angles[frames][:, other], start[frames][:, other])
+
+
+def test_solving_steps_whole_never_goes_deeper_into_an_obstacle(sk02, walk, monkeypatch):
+    """A ball across the walk's forearm under a hand window: the steps the obstacle term
+    leaves inside the window are solved again whole, and no frame ends up deeper in the
+    ball (or newly in it) than without that pass; the largest step gets smaller."""
+    target = np.array([0.76, 0.95, -0.40])
+    ct = [window("lhand", "lclavicle", walk.n_frames, 100, 170, target)]
+    ball = Sphere(center=[0.78, 1.00, -0.47], radius=0.04, threshold=0.03)
+    cfg = SolverConfig(epsilon=0.001, max_iterations=100)
+    with monkeypatch.context() as m:
+        m.setattr(sys.modules["retarget.ik.passes"], "POLISH_STEPS", 0)
+        rough = solve(sk02, walk, ct, cfg, [ball])
+    sol = solve(sk02, walk, ct, cfg, [ball])
+    assert (np.minimum(sol.min_clearance_m, 0.0) >= np.minimum(rough.min_clearance_m, 0.0)).all()
+    good = sol.converged & rough.converged
+    ex_rough = independent_excess(sk02, walk, rough.motion, ct)[good[:-1] & good[1:]]
+    ex = independent_excess(sk02, walk, sol.motion, ct)[good[:-1] & good[1:]]
+    assert ex_rough.max() > 0.015 and ex.max() < ex_rough.max() - 0.005
+
+
+def test_a_foot_plant_steps_within_the_bound_on_a_real_clip(monkeypatch):
+    """CMU 03_01 with its feet pinned: where a heel lifts while the toe stays down, the
+    knee of a nearly straight leg stepped ~1.2 cm beyond the goals' change; the steps
+    solved again whole bring every transition within the 1 cm (an FK of its own here)."""
+    import tomllib
+
+    from retarget.pipeline import stages
+    from retarget.pipeline.config import config_from_dict
+
+    body = '[input]\nclips = "."\n[feet]\nenabled = true\nfeet = ["ltoes", "rtoes"]\nstart = ["lfemur", "rfemur"]\n'
+    cfg = config_from_dict(tomllib.loads(body), cmu_path("03_01.amc").parent)
+    task = stages.ClipTask("03_01", str(cmu_path("03_01.amc")), str(cmu_path("03.asf")))
+
+    def written():
+        tg = stages.targets(stages.load(task, cfg), cfg)
+        res = stages.check(stages.solve(tg, cfg), cfg)
+        return tg, res
+
+    with monkeypatch.context() as m:
+        m.setattr(sys.modules["retarget.ik.passes"], "POLISH_STEPS", 0)
+        tg, rough = written()
+    tg, res = written()
+    sk, motion, plants = tg.loaded.skeleton, tg.loaded.motion, list(tg.all_contacts)
+    assert independent_excess(sk, motion, rough.motion, plants).max() > 0.011
+    ex = independent_excess(sk, motion, res.motion, plants)
+    assert ex.max() <= continuity.TOLERANCE_M
+    assert res.checked.max_added_step_m == pytest.approx(max(ex.max(), 0.0), abs=1e-9)
+    assert (res.checked.status[res.checked.status != "free"] == "ok").all()

@@ -3,7 +3,7 @@
 The first pass solves every active frame from its input pose, all frames batched
 (:func:`loop.solve_set`). The passes here solve some frames again, each from its input
 pose plus the offsets (output - input) of neighbouring solutions, and keep a candidate
-only where it converges (and, for the last two, steps less beyond its goals):
+only where it converges (and, for the last three, steps less beyond its goals):
 
 1. :func:`restart_unlimited` -- unconverged frames held inside an obstacle, started
    again from their solution without joint limits;
@@ -12,6 +12,9 @@ only where it converges (and, for the last two, steps less beyond its goals):
    branch), the shorter run from the other run's frame at the jump;
 4. :func:`smooth_steps` -- on blend ramps and between frames posing nearly the same
    problem, what still steps beyond its goals.
+5. :func:`polish_steps` -- what still steps beyond its goals (a blend ramp, or a step
+   and its neighbours), the frames solved at once for the smallest largest step
+   (:mod:`.ramps`).
 
 Every pass reads the clip's :class:`loop.Clip` (skeleton, input motion, contacts,
 configuration, obstacles, activity), changes its :class:`loop.State` (the clip's
@@ -27,7 +30,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import continuity
+from . import continuity, ramps
 from .config import ContactTargets, blended_goal
 from .loop import Clip, State, Trial, solve_set
 from .metrics import active_clearance
@@ -377,6 +380,125 @@ def smooth_steps(clip: Clip, state: State, steps: continuity.Steps, warm: np.nda
             _keep_better(steps, state, trial, [np.array([f]) for f in cand], warm)
         if steps.beyond() > before - SMOOTH_GAIN_M:
             return  # the rounds have stopped paying
+
+
+#: steps solved again whole at most per clip and round (:func:`polish_steps`), frames at
+#: most in one, and per round how many converged frames beside the ramp or step join it
+POLISH_STEPS = 64
+POLISH_FRAMES = 30
+POLISH_REACH = (2, 0)
+#: a step off the ramps is taken only inside a stretch of at least this many transitions
+#: that pose nearly the same problem (a held target, a plant; not independent targets
+#: that happen to lie close)
+POLISH_STRETCH = 5
+
+
+def _ramp_run(ct: ContactTargets, f: int) -> np.ndarray | None:
+    """The frames of contact ``ct``'s blend ramp (consecutive frames with weight strictly
+    between 0 and 1) that holds frame ``f`` or ``f + 1``; None when neither is on a ramp."""
+    w = ct.weights()
+    on = np.asarray(ct.frames)[(w > 0.0) & (w < 1.0)]
+    if not len(on):
+        return None
+    runs = np.split(on, np.flatnonzero(np.diff(on) != 1) + 1)
+    for run in runs:
+        if run[0] <= f + 1 and f <= run[-1]:
+            return run
+    return None
+
+
+def polish_steps(clip: Clip, state: State, steps: continuity.Steps, warm: np.ndarray, near: np.ndarray) -> None:
+    """Steps still beyond their goals, the frames around each solved all at once.
+
+    For each transition between converged frames that steps beyond its goals by more
+    than the tolerance, worst first: its frames -- the whole blend ramp when it lies on
+    one (a contact's frames with weight strictly between 0 and 1), else the two frames
+    of the step -- and up to POLISH_REACH converged frames beside them get the chain dofs
+    that minimise their largest excess step with every contact met
+    (:func:`ramps.minimax_ramp`, one group of contacts that move each other at a time).
+    The result is taken as it is: a frame converged when every contact is within epsilon
+    of its goal and no bone is inside a "bone" obstacle, as in the solver (whose own
+    next step would move a bone by the obstacle's margin and undo the gain). A set of
+    frames is kept where every frame converges, its transitions step less beyond their
+    goals than now (:func:`_keep_better`) and no frame goes deeper into an obstacle than
+    it is now. A second round, with no frames beside,
+    takes what the first left (a smaller set is kept more often next to an obstacle).
+    Only steps on a ramp or inside a steady stretch (POLISH_STRETCH transitions in a row
+    between frames that pose nearly the same problem) are taken: between independent
+    targets a step is the goals' own.
+
+    state : changed in place; steps : its continuity.Steps, kept up to date; warm : (T,)
+        bool, set where a solution is kept; near : (T-1,) bool, see :func:`similar_neighbours`
+    """
+    act, contacts = clip.act, clip.contacts
+    T = act.n_frames
+    good = state.converged & act.active
+    # steady stretches: at least POLISH_STRETCH transitions in a row that pose nearly the same problem
+    label = continuity.run_labels(near)  # frames joined by such transitions share a label
+    steady = near & (np.bincount(label)[label[:-1]] - 1 >= POLISH_STRETCH)
+    tried = set()
+    for reach in POLISH_REACH:
+        bad = _steps_over(steps, good)
+        changed = _weight_change(contacts, act, bad)[0]
+        keep = steady[bad] | (changed >= 0)
+        bad, changed = bad[keep], changed[keep]
+        if not len(bad) or POLISH_STEPS <= 0:
+            return
+        claimed = np.zeros(T, dtype=bool)
+        runs = []
+        order = np.argsort(-steps.excess[bad], kind="stable")  # the worst steps first
+        for f, c in zip(bad[order].tolist(), changed[order].tolist()):
+            ramp = _ramp_run(contacts[c], f) if c >= 0 else None
+            a0, b0 = (f, f + 1) if ramp is None else (int(ramp[0]), int(ramp[-1]))
+            a, b = a0, b0
+            while a > max(a0 - reach, 0) and good[a - 1]:
+                a -= 1
+            while b < min(b0 + reach, T - 1) and good[b + 1]:
+                b += 1
+            run = np.arange(a, b + 1)
+            if (a, b) in tried or len(run) > POLISH_FRAMES or claimed[run].any() or not good[run].all():
+                continue
+            tried.add((a, b))
+            claimed[run] = True
+            runs.append(run)
+            if len(runs) >= POLISH_STEPS:
+                break
+        _polish(clip, state, steps, warm, runs)
+
+
+def _polish(clip: Clip, state: State, steps: continuity.Steps, warm: np.ndarray, runs: list) -> None:
+    """:func:`polish_steps` on the disjoint sets of frames ``runs`` ((K,) consecutive each)."""
+    act, contacts = clip.act, clip.contacts
+    seeds = {}
+    for run in runs:
+        cid = act.table(run)[0]
+        start = None  # the frames' angles, each group of their contacts polished in turn
+        for members in ramps.groups(clip.sk, contacts, set(cid[cid >= 0].tolist())):
+            polished = ramps.minimax_ramp(clip, state.angles, steps.p_in, steps.allow, run, members, start)
+            start = polished if polished is not None else start
+        if start is not None:
+            seeds.update(zip(run.tolist(), start))
+    runs = [run for run in runs if int(run[0]) in seeds]
+    if not runs:
+        return
+    frames = np.sort(np.concatenate(runs))
+    angles = np.array([seeds[f] for f in frames.tolist()])
+    # taken as it is (see the docstring); the iteration counts stay the solve's
+    error = ramps.frame_errors(clip, steps.p_in, frames, angles)
+    converged = error <= clip.config.epsilon
+    if clip.obstacles:
+        now = active_clearance(clip.sk, clip.motion.take(frames).with_changes(angles=state.angles[frames]),
+                               contacts, clip.obstacles, act.take(frames))
+        new = active_clearance(clip.sk, clip.motion.take(frames).with_changes(angles=angles),
+                               contacts, clip.obstacles, act.take(frames))
+        deeper = np.minimum(new, 0.0) < np.minimum(now, 0.0)
+        runs = [run for run in runs if not deeper[np.searchsorted(frames, run)].any()]
+        if not runs:
+            return
+        if any(getattr(o, "repulsion", "bone") == "bone" for o in clip.obstacles):
+            converged &= new >= 0.0
+    trial = Trial(frames, angles, error, np.array(state.iterations[frames]), converged)
+    _keep_better(steps, state, trial, runs, warm)
 
 
 def _neighbour_mean(good, angles, original, frames) -> np.ndarray:

@@ -72,6 +72,7 @@ def solve(
             steps = continuity.Steps(sk, motion, contacts, angles, p_in)
             resolved |= passes.consistent_branches(clip, state, steps, near)
             passes.smooth_steps(clip, state, steps, resolved, near)
+            passes.polish_steps(clip, state, steps, resolved, near)
     out = motion.with_changes(angles=angles)
     clearance = np.full(T, np.inf)
     if obstacles and contacts:
