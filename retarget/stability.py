@@ -14,7 +14,7 @@ from .skeleton import Motion
 ROLLBACKS = ("continuous", "original", "previous")
 #: rounds of the continuous fallback at most (each round adds the frames whose fallback
 #: or kept solution still jumps, then fills again)
-FALLBACK_ROUNDS = 8
+FALLBACK_ROUNDS = 12
 #: [m] a fallback may step this much more beyond its goals than the raw solution did
 RAW_SLACK_M = 0.002
 

@@ -336,6 +336,11 @@ def test_solving_steps_whole_never_goes_deeper_into_an_obstacle(sk02, walk, monk
     ex_rough = independent_excess(sk02, walk, rough.motion, ct)[good[:-1] & good[1:]]
     ex = independent_excess(sk02, walk, sol.motion, ct)[good[:-1] & good[1:]]
     assert ex_rough.max() > 0.015 and ex.max() < ex_rough.max() - 0.005
+    # and the checked motion (the frames out of reach on the continuous fallback) stays
+    # within the 1 cm everywhere, measured with an FK of its own
+    out = check(sk02, walk, sol, ct, cfg, StabilityConfig(), [ball])
+    assert out.fallback.sum() >= 20
+    assert independent_excess(sk02, walk, out.motion, ct).max() <= continuity.TOLERANCE_M
 
 
 def test_a_foot_plant_steps_within_the_bound_on_a_real_clip(monkeypatch):
