@@ -303,22 +303,13 @@ def _header(sk: Skeleton, plan: _Plan, T: int, fps: float, scale: float, nl: str
     return nl.join(lines) + nl
 
 
-def _rows(values: np.ndarray, nl: str) -> bytes:
-    """Frame lines: the shortest text of every value, one space apart, ``nl`` after each row."""
+def _rows(values: np.ndarray, nl: str, head: bytes = b"") -> bytes:
+    """``head``, then the frame lines: the shortest text of every value, one space apart,
+    ``nl`` after each row."""
     T, C = values.shape
     if C == 0:
-        return nl.encode() * T
-    pieces = numtext.shortest_pieces(values.ravel())
-    sep = np.frombuffer(b" " + nl.encode(), np.uint8)
-    off = len(pieces.pool)
-    pool = np.concatenate([pieces.pool, sep])
-    start = np.empty((T * C, 3), np.int64)
-    length = np.empty((T * C, 3), np.int64)
-    start[:, :2], length[:, :2] = pieces.start, pieces.length
-    start[:, 2], length[:, 2] = off, 1
-    last = np.arange(C - 1, T * C, C)
-    start[last, 2], length[last, 2] = off + 1, len(nl)
-    return numtext.gather_ranges(pool, start.ravel(), length.ravel()).tobytes()
+        return head + nl.encode() * T
+    return numtext.shortest_lines(values, nl, head)
 
 
 def bvh_bytes(sk: Skeleton, motion: Motion, units: str = "file") -> bytes:
@@ -333,7 +324,7 @@ def bvh_bytes(sk: Skeleton, motion: Motion, units: str = "file") -> bytes:
         return _edited(sk, motion, plan, src)
     nl = src.newline if isinstance(src, BvhSource) else "\n"
     values = _values(sk, motion, plan, units)
-    return _header(sk, plan, motion.n_frames, motion.fps, scale, nl).encode("utf-8") + _rows(values, nl)
+    return _rows(values, nl, _header(sk, plan, motion.n_frames, motion.fps, scale, nl).encode("utf-8"))
 
 
 def _same_skeleton(sk: Skeleton, lay: BvhLayout) -> bool:
@@ -353,19 +344,61 @@ def _edited(sk: Skeleton, motion: Motion, plan: _Plan, src: BvhSource) -> bytes:
     same_head = _same_skeleton(sk, src.layout) and motion.fps == src.fps
     # a cell whose motion value is still the one read keeps the file's own number and text
     cols = _layout_columns(plan)
-    now = _cells(motion, cols)
-    was = _cells(motion, cols, (src.root, src.angles, src.translation))
-    changed = now.view(np.int64) != was.view(np.int64)
+    changed = _changed_cells(motion, src, cols)
     if not same_head:
         changed |= (cols[0] != 0)[None, :]  # positions depend on the skeleton
     if same_head and not changed.any():
         return text.encode("utf-8")
-    head = text[: src.body] if same_head else _header(sk, plan, motion.n_frames, motion.fps, 1.0, src.newline)
+    C = changed.shape[1]
     which = np.flatnonzero(changed.ravel())
-    body = np.frombuffer(text[src.body:].encode("ascii"), np.uint8)
-    tok = src.tokens[which]
-    pieces = numtext.shortest_pieces(_cell_values(sk, cols, now.ravel()[which], which % now.shape[1]))
-    return head.encode("utf-8") + numtext.splice(body, tok[:, 0], tok[:, 1], pieces).tobytes()
+    del changed
+    data = text.encode("utf-8")
+    at = src.body if text.isascii() else len(text[: src.body].encode("utf-8"))  # the body's byte offset
+    head = memoryview(data)[:at] if same_head else _header(sk, plan, motion.n_frames, motion.fps, 1.0,
+                                                           src.newline).encode("utf-8")
+    start, end = src.tokens.at(which)
+    col = which % C
+    cells = _motion_cells(motion, cols, which // C, col)
+    pieces = numtext.shortest_pieces(_cell_values(sk, cols, cells, col))
+    body = numtext.splice(np.frombuffer(data, np.uint8, offset=at), start, end, pieces)
+    return b"".join([head, memoryview(body)])
+
+
+def _changed_cells(motion: Motion, src: BvhSource, cols) -> np.ndarray:
+    """(T, C) bool: the cells whose motion value differs (bit for bit) from the one read;
+    an array the motion still shares with the source is not compared at all."""
+    kind, bone, axis, _ = cols
+    T = motion.n_frames
+    changed = np.zeros((T, len(kind)), bool)
+    for k, now, was in ((0, motion.angles, src.angles), (1, motion.root, src.root),
+                        (2, motion.translation, src.translation)):
+        c = np.flatnonzero(kind == k)
+        if not c.size or now is was:
+            continue
+        if now is None or was is None:  # no translation array: the cells are 0
+            a = now[:, bone[c], axis[c]] if now is not None else np.zeros((T, c.size))
+            b = was[:, bone[c], axis[c]] if was is not None else np.zeros((T, c.size))
+            changed[:, c] = a.view(np.int64) != b.view(np.int64)
+        elif k == 1:
+            changed[:, c] = (now.view(np.int64) != was.view(np.int64))[:, axis[c]]
+        else:
+            changed[:, c] = (now.view(np.int64) != was.view(np.int64))[:, bone[c], axis[c]]
+    return changed
+
+
+def _motion_cells(motion: Motion, cols, t: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """(N,) the motion values behind the cells (frame ``t``, channel ``col``), as :func:`_cells`."""
+    kind, bone, axis, _ = cols
+    k = kind[col]
+    out = np.zeros(len(t))
+    J3 = 3 * motion.angles.shape[1]
+    flat = 3 * bone[col] + axis[col]  # (one flat index each: faster than three)
+    r, p, tr = k == 0, k == 1, k == 2
+    out[r] = motion.angles.reshape(-1)[t[r] * J3 + flat[r]]
+    out[p] = motion.root.reshape(-1)[t[p] * 3 + axis[col[p]]]
+    if motion.translation is not None:
+        out[tr] = motion.translation.reshape(-1)[t[tr] * J3 + flat[tr]]
+    return out
 
 
 def _cell_values(sk: Skeleton, cols, cells: np.ndarray, col: np.ndarray) -> np.ndarray:

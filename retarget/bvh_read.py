@@ -135,9 +135,8 @@ class BvhSource:
     """A BVH file's text and the values read from it, so a writer can give it back.
 
     text : the whole file; body : offset of the first frame line in ``text``
-    tokens : (T * C, 2) int64 start and end offsets of every value's text, counted from
-        ``body``; None for a motion with other frames (after ``Motion.take``) or a body
-        that is not ASCII
+    tokens : :class:`TokenSpans`, where every value's text is; None for a motion with
+        other frames (after ``Motion.take``) or a body that is not ASCII
     newline : "\\r\\n" or "\\n"; values : (T, C) float64, the numbers as read
     frame_time : the ``Frame Time`` text; fps : what it was read as
     layout : the BvhLayout of the skeleton read from the same file
@@ -147,7 +146,7 @@ class BvhSource:
 
     text: str
     body: int
-    tokens: np.ndarray | None
+    tokens: TokenSpans | None
     newline: str
     values: np.ndarray
     frame_time: str
@@ -572,22 +571,126 @@ def units_note(sk: Skeleton, name: str = "", override: str = "[input] bvh_metres
 
 
 # ----------------------------------------------------------------------------- values
-def _parse_values(text: str, head: _Header, path) -> tuple[np.ndarray, np.ndarray]:
-    """(T, C) frame values and the (T * C, 2) offsets of their texts from ``head.body``
-    (None when the body is not ASCII), checked: every frame line holds C numbers, there
-    are exactly ``Frames:`` of them."""
+@dataclass(frozen=True, eq=False)
+class TokenSpans:
+    """Where the frame values' texts are: token i ends at ``ends[i] - shift`` (counted from
+    the body, the first frame line) and is ``lengths[i]`` bytes long; ``lengths`` None:
+    the tokens are one separator apart, token i starts after the end of token i - 1.
+
+    ends : (T * C,) int; lengths : (T * C,) int or None; shift : int (the reader's
+    offsets are into its buffer of the whole text)
+    """
+
+    ends: np.ndarray
+    lengths: np.ndarray | None
+    shift: int
+
+    def at(self, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(start, end) offsets from the body of the tokens ``which`` (N,) int."""
+        end = self.ends[which].astype(np.int64) - self.shift
+        if self.lengths is not None:
+            return end - self.lengths[which], end
+        after = self.ends[np.maximum(which - 1, 0)].astype(np.int64) + (1 - self.shift)
+        return np.where(which > 0, after, 0), end
+
+
+def _parse_values(text: str, head: _Header, path) -> tuple[np.ndarray, TokenSpans | None]:
+    """(T, C) frame values and where their texts are (None when the body is not ASCII),
+    checked: every frame line holds C numbers, there are exactly ``Frames:`` of them.
+
+    Few arrays the size of the text are made: in a process that gave its freed memory
+    back to the system, each new one costs its pages faulted in again (~5 us per 4 KiB
+    page on the machine of docs/bvh.md, "Speed": more than the arithmetic on them).
+    """
     C = sum(len(j.channels or ()) for j in head.joints)
     T = head.frames
     if T == 0:
         raise ParseError(path, head.frames_line, "Frames: 0: a clip needs at least one frame")
     if T * max(C, 1) > MAX_CELLS:
         raise ParseError(path, head.frames_line, f"{T:,} frames x {C} channels: at most {MAX_CELLS:,} values per file")
-    body = text[head.body:]
-    data = body.encode("utf-8")
-    arr = np.frombuffer(data, np.uint8)
+    ascii_text = text.isascii()  # (known to CPython without a pass)
+    shift = head.body if ascii_text else len(text[: head.body].encode("utf-8"))  # the body's byte offset
+    buf = np.frombuffer(text.encode("utf-8"), np.uint8)  # the whole text: no copy of the body
+    arr = buf[shift:]
+    ascii_body = ascii_text or not len(arr) or int(arr.max()) < 128  # byte offsets are character offsets
+    if C == 0:  # nothing to read: T (empty) frames
+        return np.zeros((T, 0)), TokenSpans(np.zeros(0, np.int64), None, shift) if ascii_body else None
     # Tokens are the runs between separators (space, tab, CR, LF and other control bytes):
     # found from the separators' offsets alone, one pass over the text.
-    seps = np.flatnonzero(arr <= 32)
+    seps, newlines = _separators(arr, shift)
+    if not _single_separated(buf, seps, newlines, T, C, shift):
+        ends, lengths, tok_line = _spans(arr, seps - shift, T, C, head, path)
+        ends += shift
+        del seps
+    else:
+        ends, lengths, tok_line = seps, None, None
+    values, plain = numtext.parse_decimals_ending(buf, ends, lengths, first=shift)
+    spans = TokenSpans(ends, lengths, shift)
+
+    def line(i: int) -> int:
+        return head.body_line + int(tok_line[i] if tok_line is not None else i // C)
+
+    def token(i: int) -> str:
+        a, b = spans.at(np.array([i]))
+        return arr[int(a[0]): int(b[0])].tobytes().decode("utf-8", "replace")
+
+    if not plain.all():
+        for i in np.flatnonzero(~plain).tolist():  # inf, nan, 1_0 ... : float() decides, the line is named
+            tok = token(i)
+            try:
+                values[i] = float(tok) if "_" not in tok else float("x")
+            except ValueError:
+                raise ParseError(path, line(i), MSG_NUMBER.format(token=_quote(tok))) from None
+    if not (values.max() <= MAX_VALUE and values.min() >= -MAX_VALUE):  # NaN fails too; no new array
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            i = int(bad[0])
+            raise ParseError(path, line(i), MSG_FINITE.format(token=_quote(token(i))))
+        i = int(np.flatnonzero(np.abs(values) > MAX_VALUE)[0])  # beyond it FK could overflow
+        raise ParseError(path, line(i), MSG_RANGE.format(what="", token=_quote(token(i)), limit=MAX_VALUE))
+    return values.reshape(T, C), spans if ascii_body else None
+
+
+_CHUNK = 1 << 18  # bytes of text per step of the separator scan
+
+
+def _separators(arr: np.ndarray, shift: int) -> tuple[np.ndarray, int]:
+    """(S,) offsets + ``shift`` of the bytes <= 32 of ``arr`` (int32 when they fit), found
+    a chunk at a time (no mask or int64 array the size of the text), and how many of them
+    are newlines."""
+    dtype = np.int32 if len(arr) + shift < 2**31 else np.int64
+    chunks = range(0, len(arr), _CHUNK)
+    counts = [int(np.count_nonzero(arr[a: a + _CHUNK] <= 32)) for a in chunks]
+    newlines = sum(int(np.count_nonzero(arr[a: a + _CHUNK] == 10)) for a in chunks)
+    out = np.empty(sum(counts), dtype)
+    k = 0
+    for a, c in zip(chunks, counts):
+        part = out[k: k + c]
+        part[:] = np.flatnonzero(arr[a: a + _CHUNK] <= 32)
+        part += a + shift
+        k += c
+    return out, newlines
+
+
+def _single_separated(buf: np.ndarray, seps: np.ndarray, newlines: int, T: int, C: int, shift: int) -> bool:
+    """Whether the body at ``buf[shift:]`` is written as most are -- tokens one separator
+    apart, C on each of T lines, a newline after the last; then its token i ends at
+    ``seps[i]`` and is on line i // C. (Else :func:`_spans` reads it and names what is wrong.)
+
+    seps : (S,) int offsets into ``buf`` of the body's bytes <= 32, ``newlines`` of them "\\n"
+    """
+    if len(seps) != T * C or newlines != T or buf[shift] <= 32 or seps[-1] != len(buf) - 1:
+        return False
+    for a in range(0, len(seps), _CHUNK):  # no two separators in a row (CRLF, double spaces, blank lines)
+        part = seps[max(a - 1, 0): a + _CHUNK]
+        if not (np.diff(part) > 1).all():
+            return False
+    return bool((buf[seps[C - 1:: C]] == 10).all())  # the T newlines end the lines of C
+
+
+def _spans(arr: np.ndarray, seps: np.ndarray, T: int, C: int, head: _Header, path) -> tuple:
+    """(ends, lengths, line of each token from the body's first) of the tokens of any body,
+    checked: T lines of C tokens (blank lines aside), else a ParseError naming the line."""
     bounds = np.concatenate([[-1], seps, [len(arr)]])
     gap = np.flatnonzero(np.diff(bounds) > 1)  # a token between bounds[g] and bounds[g + 1]
     starts, ends = bounds[gap] + 1, bounds[gap + 1]
@@ -596,46 +699,18 @@ def _parse_values(text: str, head: _Header, path) -> tuple[np.ndarray, np.ndarra
     newlines = nl_before[-1]
     per_line = np.bincount(tok_line, minlength=newlines + 1)
     rows = np.flatnonzero(per_line > 0)
-    if C == 0:
-        rows = np.arange(T)  # nothing to read: T (empty) frames
-    else:
-        bad = np.flatnonzero(per_line[rows[:T]] != C)
-        if bad.size:
-            r = rows[bad[0]]
-            raise ParseError(path, head.body_line + int(r), f"frame {int(bad[0])} has {int(per_line[r])} values; "
-                                                            f"the HIERARCHY has {C} channels")
-        if len(rows) < T:
-            raise ParseError(path, head.body_line + (int(rows[-1]) if len(rows) else 0),
-                             f"Frames: {T} but the file has {len(rows)} frame lines (truncated file?)")
-        if len(rows) > T:
-            raise ParseError(path, head.body_line + int(rows[T]),
-                             f"more frame lines than Frames: {T} (frame {T} is one too many)")
-    values = np.zeros(T * C)
-    if C:
-        buf = numtext.padded(data)
-        values, plain = numtext.parse_decimals(buf, starts + numtext.PAD, ends - starts)
-        for i in np.flatnonzero(~plain).tolist():  # inf, nan, 1_0 ... : float() decides, the line is named
-            tok = data[starts[i]: ends[i]].decode("utf-8", "replace")
-            ln = head.body_line + int(tok_line[i])
-            try:
-                values[i] = float(tok) if "_" not in tok else float("x")
-            except ValueError:
-                raise ParseError(path, ln, MSG_NUMBER.format(token=_quote(tok))) from None
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            i = int(bad[0])
-            tok = data[starts[i]: ends[i]].decode("utf-8", "replace")
-            raise ParseError(path, head.body_line + int(tok_line[i]), MSG_FINITE.format(token=_quote(tok)))
-        big = np.flatnonzero(np.abs(values) > MAX_VALUE)  # beyond it FK could overflow
-        if big.size:
-            i = int(big[0])
-            tok = data[starts[i]: ends[i]].decode("utf-8", "replace")
-            raise ParseError(path, head.body_line + int(tok_line[i]),
-                             MSG_RANGE.format(what="", token=_quote(tok), limit=MAX_VALUE))
-    tokens = np.stack([starts, ends], axis=1) if C else np.zeros((0, 2), np.int64)
-    if not body.isascii():  # byte offsets are character offsets only for ASCII
-        tokens = None
-    return values.reshape(T, C), tokens
+    bad = np.flatnonzero(per_line[rows[:T]] != C)
+    if bad.size:
+        r = rows[bad[0]]
+        raise ParseError(path, head.body_line + int(r), f"frame {int(bad[0])} has {int(per_line[r])} values; "
+                                                        f"the HIERARCHY has {C} channels")
+    if len(rows) < T:
+        raise ParseError(path, head.body_line + (int(rows[-1]) if len(rows) else 0),
+                         f"Frames: {T} but the file has {len(rows)} frame lines (truncated file?)")
+    if len(rows) > T:
+        raise ParseError(path, head.body_line + int(rows[T]),
+                         f"more frame lines than Frames: {T} (frame {T} is one too many)")
+    return ends, ends - starts, tok_line
 
 
 def fps_from_frame_time(frame_time: float, text: str | None = None) -> float:
@@ -667,7 +742,10 @@ def _motion(sk: Skeleton, head: _Header, columns, values: np.ndarray) -> Motion:
     rot_col, rot_bone, rot_axis, root_col, root_axis, tr_col, tr_bone, tr_axis, tr_base = columns
     T, J = values.shape[0], sk.n_bones
     angles = np.zeros((T, J, 3))
-    angles[:, rot_bone, rot_axis] = np.deg2rad(values[:, rot_col])
+    rad = values[:, rot_col]
+    np.deg2rad(rad, out=rad)  # in place: one array the size of the values, not two
+    angles.reshape(T, 3 * J)[:, 3 * rot_bone + rot_axis] = rad
+    del rad
     root = np.zeros((T, 3))
     root[:, root_axis] = values[:, root_col]
     translation = None
@@ -675,6 +753,9 @@ def _motion(sk: Skeleton, head: _Header, columns, values: np.ndarray) -> Motion:
         translation = np.zeros((T, J, 3))
         translation[:, tr_bone, tr_axis] = values[:, tr_col] - tr_base
     order = tuple(b for b in sk.layout.joints if sk.dofs[b])
+    for a in (root, angles, translation):
+        if a is not None:
+            a.flags.writeable = False  # the Motion takes these new arrays as they are, no copy
     return Motion(root=root, angles=angles, fps=fps_from_frame_time(head.frame_time, head.frame_time_text),
                   translation=translation, first_frame=1, bone_order=order, angle_unit="deg")
 

@@ -4,16 +4,21 @@ The AMC reader and writer move hundreds of thousands of numbers per clip; one Py
 call per number (~1 us here) would cost more than everything else. These functions
 work on bytes with numpy, a few dozen array operations per call whatever the count:
 
-- :func:`parse_decimals` reads tokens given as ``(start, length)`` into a byte buffer.
-  A token that is a plain decimal (``[+-]digits[.digits][e[+-]digits]``) gets exactly
-  ``float(token)``; anything else (``inf``, ``1_000``, Unicode digits, garbage) is
-  flagged for the caller, whose slower parser then decides what it means. Tokens of at
-  most 8 bytes without exponent are read one word each (most of a capture), a sign and 8
-  bytes (``-0.395121``) and C's ``3.64024e-015`` (such a mantissa, a short exponent) from
-  the same word reader; the rest by a general reader of three words.
+- :func:`parse_decimals` reads tokens given as ``(start, length)`` into a byte buffer
+  (:func:`parse_decimals_ending`: given by their ends, or one separator apart, with no
+  array the size of the tokens made but the results). A token that is a plain decimal
+  (``[+-]digits[.digits][e[+-]digits]``) gets exactly ``float(token)``; anything else
+  (``inf``, ``1_000``, Unicode digits, garbage) is flagged for the caller, whose slower
+  parser then decides what it means. Tokens of at most 8 bytes ``[-]digits[.digits]``
+  are read from the one word that ends where they end (most of a capture), a sign and 8
+  bytes (``-0.395121``), the other short shapes and C's ``3.64024e-015`` (such a
+  mantissa, a short exponent) from word readers; the rest by a general reader of three
+  words.
 - :func:`shortest_pieces` writes each value as ``repr(value)`` would: the shortest digits
   that read back to the same float64 (nearest of them, ties to even), ``1e-05`` /
-  ``0.0001`` / ``123.0`` layout.
+  ``0.0001`` / ``123.0`` layout; :func:`shortest_texts` / :func:`shortest_lines` the same
+  texts back to back (with separators: whole frame lines). Decimals of at most 8 fraction
+  and 15 digits in all (most values read from a file) take a short path of their own.
 - :func:`gather_ranges` concatenates byte ranges of a buffer, the glue both use to
   build whole files without Python strings per value; :func:`splice` replaces some
   token ranges of a text (the writers' changed values) through it.
@@ -65,7 +70,9 @@ def preimage(forward, target: np.ndarray, guess: np.ndarray, ulps: int = 4, args
     flat = c.reshape(-1)  # a view: C order
     want = np.broadcast_to(target, c.shape).reshape(-1)
     args = tuple(np.broadcast_to(a, c.shape).reshape(-1) for a in args)
-    miss = np.flatnonzero(forward(flat, *args) != want)
+    B = 1 << 13  # the check a block at a time: no temporary the size of the values
+    miss = np.concatenate([np.flatnonzero(forward(flat[i: i + B], *(a[i: i + B] for a in args)) != want[i: i + B]) + i
+                           for i in range(0, len(flat), B)] or [np.zeros(0, np.int64)])
     if not miss.size:
         return c
     # only the misses are searched (a few percent of the values): forward is elementwise
@@ -99,23 +106,39 @@ def _words(buf: np.ndarray) -> np.ndarray:
 
 
 def gather_ranges(pool: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """``pool[s0:s0+l0] + pool[s1:s1+l1] + ...`` as one uint8 array, in one gather.
+    """``pool[s0:s0+l0] + pool[s1:s1+l1] + ...`` as one uint8 array.
 
+    A group of ranges at a time, each filling about :data:`_GATHER_BYTES` of the output:
+    short ranges through one index gather per group, the groups of a few long ranges by
+    slices (so no index array the size of the output is made: its pages cost more than
+    the gather).
     pool : (P,) uint8; starts, lengths : (M,) int
     """
     lengths = np.asarray(lengths, np.int64).ravel()
     starts = np.asarray(starts, np.int64).ravel()
-    keep = lengths > 0
-    if not keep.all():
-        lengths, starts = lengths[keep], starts[keep]
-    total = int(lengths.sum())
+    ends = np.cumsum(lengths)  # (empty ranges take part as they are: np.repeat skips them)
+    total = int(ends[-1]) if len(ends) else 0
+    out = np.empty(total, np.uint8)
     if total == 0:
-        return np.zeros(0, np.uint8)
+        return out
     itype = np.int32 if len(pool) < 2**31 - 1 and total < 2**31 - 1 else np.int64
-    ends = np.cumsum(lengths)
-    idx = np.repeat((starts - (ends - lengths)).astype(itype), lengths)
-    idx += np.arange(total, dtype=itype)
-    return pool[idx]
+    cuts = np.searchsorted(ends, np.arange(_GATHER_BYTES, total, _GATHER_BYTES), side="left") + 1
+    bounds = [0] + np.unique(cuts[cuts < len(ends)]).tolist() + [len(ends)]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        o0 = int(ends[a] - lengths[a])
+        o1 = int(ends[b - 1])
+        if b - a <= 8:  # long ranges: copied as slices
+            for s, e, n in zip(starts[a:b].tolist(), ends[a:b].tolist(), lengths[a:b].tolist()):
+                out[e - n: e] = pool[s: s + n]
+            continue
+        n = lengths[a:b]
+        idx = np.repeat((starts[a:b] - (ends[a:b] - n)).astype(itype), n)
+        idx += np.arange(o0, o1, dtype=itype)
+        np.take(pool, idx, out=out[o0:o1], mode="clip")  # ("raise" would buffer the output)
+    return out
+
+
+_GATHER_BYTES = 1 << 14
 
 
 def splice(text: np.ndarray, start: np.ndarray, end: np.ndarray, pieces: "Pieces") -> np.ndarray:
@@ -126,15 +149,17 @@ def splice(text: np.ndarray, start: np.ndarray, end: np.ndarray, pieces: "Pieces
     text : (B,) uint8; start, end : (n,) int, ascending and disjoint
     """
     n = len(start)
-    piece_start = np.empty((n + 1, 3), np.int64)
-    piece_len = np.zeros((n + 1, 3), np.int64)
-    run_from = np.concatenate([[0], end])  # the text from the end of the last range replaced
-    piece_start[:, 0] = run_from
-    piece_len[:, 0] = np.append(start, len(text)) - run_from
-    piece_start[:n, 1:] = pieces.start + len(text)
-    piece_len[:n, 1:] = pieces.length
-    pool = np.concatenate([text, pieces.pool])
-    return gather_ranges(pool, piece_start.ravel(), piece_len.ravel())
+    k = 2 if pieces.length[:, 1].any() else 1  # texts of one range (no exponents): two ranges a value
+    piece_start = np.empty((n + 1, 1 + k), np.int64)
+    piece_len = np.zeros((n + 1, 1 + k), np.int64)
+    piece_start[0, 0] = 0  # the text from the end of the last range replaced
+    piece_start[1:, 0] = end
+    piece_len[:n, 0] = start
+    piece_len[n, 0] = len(text)
+    piece_len[:, 0] -= piece_start[:, 0]
+    piece_start[:n, 1:] = pieces.start[:, :k] + len(text)
+    piece_len[:n, 1:] = pieces.length[:, :k]
+    return gather_ranges(np.concatenate([text, pieces.pool]), piece_start.ravel(), piece_len.ravel())
 
 
 # ----------------------------------------------------------------------------- wide integers
@@ -256,16 +281,80 @@ def parse_decimals(buf: np.ndarray, start: np.ndarray, length: np.ndarray) -> tu
         is not a plain decimal ``[+-]digits[.digits][(e|E)[+-]digits]`` and its value is
         0: the caller decides what it is
     """
-    start = np.asarray(start, np.int64)
-    length = np.asarray(length, np.int64)
+    return _parse(buf, np.asarray(length, np.int64), np.asarray(start, np.int64))
+
+
+def parse_decimals_ending(buf: np.ndarray, end: np.ndarray, length: np.ndarray | None = None,
+                          first: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`parse_decimals` of the tokens ``buf[end-length:end]``, with no array the
+    size of the tokens made but the results (for texts of millions of numbers).
+
+    buf : (B,) uint8 text (need not be :func:`padded`); end : (N,) int, ascending, each >= 8;
+    length : (N,) int >= 1, or None: the tokens are one byte apart, token i is
+    ``buf[end[i-1]+1:end[i]]`` and token 0 ``buf[first:end[0]]``
+    """
+    end = np.asarray(end)
+    values = np.empty(len(end), np.float64)
+    plain = np.empty(len(end), bool)
+    words = _words(buf)
+    B = _PARSE_BLOCK
+    for b in range(0, len(end), B):  # blocks small enough for the cache (and malloc's free lists)
+        e = end[b: b + B].astype(np.int64)  # (numpy indexes fastest with its own int)
+        if length is not None:
+            n = length[b: b + B].astype(np.int64)
+        else:
+            n = np.empty(len(e), np.int64)
+            n[0] = e[0] - (end[b - 1] + 1 if b else first)
+            np.subtract(e[1:], e[:-1], out=n[1:])
+            n[1:] -= 1
+        values[b: b + B], plain[b: b + B] = _parse_tail(words, e, n, own=True)
+    rest = np.flatnonzero(~plain)
+    if not rest.size:
+        return values, plain
+    e = end[rest].astype(np.int64)
+    if length is not None:
+        n = np.asarray(length)[rest].astype(np.int64)
+    else:
+        n = e - np.where(rest > 0, end[np.maximum(rest - 1, 0)].astype(np.int64) + 1, first)
+    # "-123.4567": a '-' and 8 bytes without one, which the word reader takes
+    nine = np.flatnonzero((n == 9) & (buf[e - 9] == 45) & (buf[e - 8] != 45))
+    if nine.size:
+        v, ok = _parse_tail(words, e[nine], np.full(len(nine), 8, np.int64))
+        values[rest[nine]], plain[rest[nine]] = -v, ok
+        left = np.flatnonzero(~plain[rest])
+        rest, e, n = rest[left], e[left], n[left]
+    if rest.size:  # the other shapes: copied out back to back (the readers mask by length), padded
+        at = np.cumsum(n) - n + PAD
+        values[rest], plain[rest] = _parse_others(padded(gather_ranges(buf, e - n, n).tobytes()), at, n)
+    return values, plain
+
+
+def _parse(buf, length, start):
+    """:func:`parse_decimals` of tokens (start, length) into a :func:`padded` ``buf``."""
+    values = np.empty(len(length), np.float64)
+    plain = np.empty(len(length), bool)
+    words = _words(buf)
+    B = _PARSE_BLOCK
+    for b in range(0, len(length), B):  # blocks small enough for the cache (and malloc's free lists)
+        n = length[b: b + B]
+        values[b: b + B], plain[b: b + B] = _parse_tail(words, start[b: b + B] + n, n)
+    rest = np.flatnonzero(~plain)
+    if rest.size:  # the other shapes, as a compact set (arrays the size of these few)
+        values[rest], plain[rest] = _parse_others(buf, start[rest], length[rest])
+    return values, plain
+
+
+def _parse_others(buf, start, length):
+    """:func:`parse_decimals` of tokens that are not ``[-]digits[.digits]`` of <= 8 bytes."""
+    words = _words(buf)
     values = np.zeros(len(start), np.float64)
     plain = np.zeros(len(start), bool)
-    words = _words(buf)
-    for b in range(0, len(start), _BLOCK):  # blocks small enough for the cache
-        s, n = start[b: b + _BLOCK], length[b: b + _BLOCK]
-        v, ok = _parse_short(words[s], n)
-        values[b: b + _BLOCK], plain[b: b + _BLOCK] = v, ok
-    rest = np.flatnonzero(~plain)
+    rest = np.arange(len(start))
+    few = rest[length[rest] <= 8]  # "+5", ".5": the left-aligned reader takes every short shape
+    if few.size:
+        v, ok = _parse_short(words[start[few]], length[few])
+        values[few[ok]], plain[few[ok]] = v[ok], True
+        rest = np.flatnonzero(~plain)
     nine = rest[length[rest] == 9]  # a sign and 8 bytes: "-0.395121"
     if nine.size:
         m, frac, _, negative, ok = _signed_parts(buf, start[nine], length[nine])
@@ -289,6 +378,95 @@ def parse_decimals(buf: np.ndarray, start: np.ndarray, length: np.ndarray) -> tu
 
 
 _BLOCK = 8192
+_PARSE_BLOCK = 16384
+_C30 = U64(0x30) * _ONES
+_C76 = U64(0x76) * _ONES
+_COMPRESS_LOW = U64(0x0102040810204080)  # gathers the low bits of 8 lanes into one byte (lane i -> bit i)
+
+
+@functools.lru_cache(maxsize=1)
+def _tail_tables():
+    """Tables of :func:`_parse_tail`, per key = body length n (1..8; 9: longer) << 8 | the
+    8-bit mask of its non-digit lanes.
+
+    The token's last n bytes sit in lanes 8 - n .. 7 of the word ending at its end. A valid
+    shape has at most a '-' in its first lane and one '.' after it, and a digit. Tables:
+    ``keep`` (per n) the token's lanes; per key what its non-digit lanes hold after the xor
+    with '0' (``0x1D`` the sign, ``0x1E`` the dot; an invalid key asks for a value no
+    such lane can hold), the integer digits' lanes (which move up one lane to close the
+    dot's gap) and the divisor ``10**fraction digits``, negative after a sign.
+    """
+    keep = np.zeros(10, np.uint64)
+    size = 10 << 8
+    text = np.ones(size, np.uint64)  # invalid: a non-digit lane holds >= 10, never 1
+    integer = np.zeros(size, np.uint64)
+    divisor = np.ones(size, np.float64)
+    for n in range(1, 9):
+        first = 8 - n
+        keep[n] = (2**64 - 1) ^ ((1 << (8 * first)) - 1)
+        for holes in range(0, 256, 1 << first):  # non-digit lanes inside the token only
+            sign = holes & (1 << first)  # a non-digit first lane must be the '-'
+            dot = holes & ~sign
+            if dot & (dot - 1) or n - bool(sign) - bool(dot) < 1:
+                continue  # two dots, or no digit ("-", ".", "-.")
+            key = n << 8 | holes
+            text[key] = 0
+            p = 1.0
+            if sign:
+                text[key] |= 0x1D << (8 * first)
+            if dot:
+                d = dot.bit_length() - 1
+                text[key] |= 0x1E << (8 * d)
+                integer[key] = ((1 << (8 * d)) - 1) ^ ((1 << (8 * first)) - 1)
+                p = 10.0 ** (7 - d)
+            divisor[key] = -p if sign else p
+    return keep, text, integer, divisor
+
+
+def _parse_tail(words: np.ndarray, end: np.ndarray, length: np.ndarray, own: bool = False) -> tuple:
+    """Tokens of <= 8 bytes ``[-]digits[.digits]`` (a '.' not first), read from the word
+    that ends where the token ends: values and whether the token had that shape.
+
+    One word and a table row per token, no shifts by the token's length: the most common
+    numbers of a capture (``-17.3198``, ``0.0000``) in about twenty array operations.
+    words : :func:`_words` of a :func:`padded` buffer; end, length : (N,) int64 (with
+    ``own``: arrays of the caller's that may be overwritten)
+    """
+    keep, text, integer, divisor = _tail_tables()
+    n = np.minimum(length, 9, out=length if own else None)
+    end = np.subtract(end, 8, out=end if own else None)
+    t = words[end]
+    t ^= _C30  # digit lanes now hold 0..9
+    t &= keep[n]  # lanes before the token 0
+    h = t & _LOW7
+    h += _C76
+    h |= t
+    h &= _HIGH  # 0x80 in every lane of the token >= 10: not a digit
+    h >>= U64(7)
+    mask = h * U64(0xFF)  # those lanes
+    h *= _COMPRESS_LOW
+    h >>= U64(56)
+    key = h.view(np.int64)
+    n <<= 8
+    key |= n
+    want = text[key]
+    mask &= t
+    ok = mask == want  # the sign lane holds '-', the dot lane '.' (and the key's shape is valid)
+    t -= want  # (where ok) just the digits
+    v = t & integer[key]
+    v *= U64(255)  # v << 8 - v: the integer digits move up one lane, into the dot's
+    v += t
+    v *= U64(2561)  # _eight_digits, in place
+    v >>= U64(8)
+    v &= U64(0x00FF00FF00FF00FF)
+    v *= U64(6553601)
+    v >>= U64(16)
+    v &= U64(0x0000FFFF0000FFFF)
+    v *= U64(42949672960001)
+    v >>= U64(32)
+    value = v.view(np.int64).astype(np.float64)  # (< 10**8: the same integer)
+    value /= divisor[key]  # m < 10**8 and 10**k exact: one rounding, as float()
+    return value, ok
 
 
 @functools.lru_cache(maxsize=1)
@@ -752,17 +930,219 @@ class Pieces:
 
 
 def shortest_pieces(x: np.ndarray) -> Pieces:
-    """``repr(v)`` of every finite float64, as :class:`Pieces` (see :func:`_shortest_block`).
+    """``repr(v)`` of every finite float64, as :class:`Pieces`: mostly short decimals as
+    texts back to back (:func:`shortest_texts`), else as :func:`_shortest_block` leaves them.
 
     x : (N,) float64, finite
     """
     x = np.ascontiguousarray(x, np.float64).ravel()
-    if len(x) <= _BLOCK:
-        return _shortest_block(x)
-    blocks = [_shortest_block(x[i: i + _BLOCK]) for i in range(0, len(x), _BLOCK)]  # cache-sized work
-    offsets = np.cumsum([0] + [len(b.pool) for b in blocks[:-1]])
-    start = np.concatenate([b.start + o for b, o in zip(blocks, offsets)])
-    return Pieces(np.concatenate([b.pool for b in blocks]), start, np.concatenate([b.length for b in blocks]))
+    start = np.zeros((len(x), 2), np.int64)
+    length = np.zeros((len(x), 2), np.int64)
+    if 2 * np.count_nonzero(_is_short(x)) >= len(x):
+        pool, length[:, 0] = shortest_texts(x)
+        start[:, 0] = np.cumsum(length[:, 0]) - length[:, 0]
+        return Pieces(pool, start, length)
+    pools, at = [], 0
+    for i in range(0, len(x), _BLOCK):  # cache-sized work
+        p = _shortest_block(x[i: i + _BLOCK])
+        pools.append(p.pool)
+        start[i: i + _BLOCK], length[i: i + _BLOCK] = p.start + at, p.length
+        at += len(p.pool)
+    return Pieces(np.concatenate(pools) if pools else np.zeros(0, np.uint8), start, length)
+
+
+def shortest_texts(x: np.ndarray, sep: np.ndarray | None = None, sep_len: np.ndarray | None = None) -> tuple:
+    """``repr`` of every finite float64, back to back, each followed by its separator
+    bytes when ``sep`` is given: (S,) uint8 text and (N,) int64 lengths (with separators).
+
+    The short decimals of a capture a block at a time in 32-byte rows (:func:`_short_reprs`);
+    all other values together beforehand (:func:`_shortest_block`, whose cost per call
+    would otherwise be paid in every block).
+    x : (N,) float64; sep : (N, 2) uint8; sep_len : (N,) int, 1 or 2
+    """
+    texts, lengths = _text_blocks(x, sep, sep_len)
+    if not texts:
+        return np.zeros(0, np.uint8), np.zeros(0, np.int64)
+    return np.concatenate(texts), np.concatenate(lengths)
+
+
+def _text_blocks(x: np.ndarray, sep, sep_len) -> tuple[list, list]:
+    """:func:`shortest_texts` as a list of texts and a list of lengths, one per block."""
+    x = np.ascontiguousarray(x, np.float64).ravel()
+    B = _WRITE_BLOCK
+    short = np.concatenate([_is_short(x[i: i + B]) for i in range(0, len(x), B)] or [np.zeros(0, bool)])
+    other = np.flatnonzero(~short)
+    o_text, o_len = _general_texts(x[other], sep[other] if sep is not None else None,
+                                   sep_len[other] if sep is not None else None)
+    o_end = np.cumsum(o_len)
+    rows = np.empty((min(B, len(x)), 4), np.uint64)
+    texts, lengths = [], []
+    for i in range(0, len(x), B):
+        a, b = np.searchsorted(other, [i, i + B]).tolist()  # the other values of this block
+        e0, e1 = (int(o_end[a - 1]) if a else 0), (int(o_end[b - 1]) if b else 0)
+        t, n = _repr_block(x[i: i + B], sep[i: i + B] if sep is not None else None,
+                           sep_len[i: i + B] if sep is not None else None, other[a:b] - i, o_text[e0:e1], o_len[a:b],
+                           rows)
+        texts.append(t)
+        lengths.append(n)
+    return texts, lengths
+
+
+def shortest_lines(values: np.ndarray, newline: str = "\n", head: bytes = b"") -> bytes:
+    """``head``, then lines of ``repr`` texts: row t of ``values`` as its C numbers one
+    space apart, then ``newline`` ("\\n" or "\\r\\n"), for the T rows (joined once).
+
+    values : (T, C) float64, finite, C >= 1
+    """
+    T, C = values.shape
+    nl = newline.encode("ascii")
+    last = np.tile(np.arange(C) == C - 1, T)  # the line's last value: the newline after it
+    sep = np.empty((T * C, 2), np.uint8)
+    sep[:, 0] = np.where(last, nl[0], 32)
+    sep[:, 1] = nl[-1]
+    texts, _ = _text_blocks(values, sep, np.where(last, len(nl), 1))
+    return b"".join([head] + [memoryview(t) for t in texts])
+
+
+_WRITE_BLOCK = 8000  # (a block's arrays of 16 bytes a value stay under glibc's 128 KiB mmap threshold)
+_ASCII0 = U64(0x3030303030303030)
+_DASHES = U64(0x2D2D2D2D2D2D2D2D)
+_C7F = U64(0x7F7F7F7F7F7F7F7F)
+
+
+@functools.lru_cache(maxsize=1)
+def _lane_tables():
+    """Per 8-bit mask of the non-zero lanes of 8 digits (lane i -> bit i): how many digits
+    from the first non-zero one on, and up to the last (1 for none); per n the lanes
+    of the last n (``keep``)."""
+    lead = np.ones(256, np.int64)
+    last = np.ones(256, np.int64)
+    for m in range(1, 256):
+        lead[m] = 9 - (m & -m).bit_length()
+        last[m] = m.bit_length()
+    keep = np.zeros(9, np.uint64)
+    for n in range(1, 9):
+        keep[n] = (2**64 - 1) ^ ((1 << (8 * (8 - n))) - 1)
+    return lead, last, keep
+
+
+def _decimal_lanes(n: np.ndarray) -> np.ndarray:
+    """(M,) uint64 < 10**8 -> their 8 decimal digits as lanes (values 0..9), lane 0 the most
+    significant, in multiply-shift steps (each exact for these ranges)."""
+    hi = (n * U64(109951163)) >> U64(40)  # n // 10**4 (109951163 / 2**40 is 1e-4 within 2e-13)
+    x = n - hi * U64(10000)
+    x <<= U64(32)
+    x |= hi  # two 4-digit halves, the high one first
+    q = ((x * U64(5243)) >> U64(19)) & U64(0x0000007F0000007F)  # each half // 100 (< 43699)
+    x -= q * U64(100)
+    x <<= U64(16)
+    x |= q
+    q = ((x * U64(103)) >> U64(10)) & U64(0x000F000F000F000F)  # each quarter // 10 (< 179)
+    x -= q * U64(10)
+    x <<= U64(8)
+    x |= q
+    return x
+
+
+def _short_reprs(x: np.ndarray, rows: np.ndarray | None = None) -> tuple:
+    """``repr`` of the values that are decimals of at most 8 fraction digits and 15 digits
+    in all, in [1e-4, 1e7) or 0 (most of a capture), in 32-byte rows.
+
+    Such a value's shortest text is the rounded ``D = rint(|x| * 1e8)`` itself when ``D /
+    1e8 == |x|`` (one exact IEEE division, as ``float()`` reads ``D`` e-8): a decimal of at
+    most 15 significant digits that reads back as x is the only one in x's rounding
+    interval (those decimals lie >= 1e-15 |x| apart, the interval < 2.3e-16 |x| wide), so
+    no shorter one exists, and ``repr`` in this range is ``[-]integer.fraction`` without
+    exponent. Row i: lanes 0..7 the integer part's 8 digits (leading zeros as '-'), '.',
+    the 8 fraction digits; text ``row[first:first + length]``.
+
+    x : (n,) float64, finite; rows : (n, 4) uint64 to fill, or None
+    returns : rows (n, 4) uint64, first (n,), length (n,), ok (n,) bool (False: not such a value)
+    """
+    n = len(x)
+    lead_of, last_of, keep_of = _lane_tables()
+    a = np.abs(x)
+    with np.errstate(over="ignore", invalid="ignore"):  # (huge values: not ok)
+        d = a * 1e8
+        np.rint(d, out=d)
+        ok = (d / 1e8 == a) & (a < 1e7) & ((a >= 1e-4) | (a == 0))
+        whole = np.floor(a)  # = the decimal's integer part: it is >= 1e-8 from any other integer
+        d -= whole * 1e8  # the 8 fraction digits, exact (all below 2**53)
+    parts = np.zeros(2 * n, np.uint64)
+    np.copyto(parts[:n], whole, casting="unsafe", where=ok)
+    np.copyto(parts[n:], d, casting="unsafe", where=ok)
+    lanes = _decimal_lanes(parts)
+    m = lanes + _C7F
+    m &= _HIGH  # 0x80 in each non-zero digit lane
+    m >>= U64(7)
+    m *= _COMPRESS_LOW
+    m >>= U64(56)
+    m = m.view(np.int64)
+    n_int = lead_of[m[:n]]  # digits of the integer part (>= 1)
+    n_frac = last_of[m[n:]]  # fraction digits without trailing zeros (>= 1: "1.0")
+    lanes |= _ASCII0
+    rows = np.empty((n, 4), np.uint64) if rows is None else rows
+    rows[:, 0] = _DASHES
+    keep = keep_of[n_int]
+    rows[:, 1] = (lanes[:n] & keep) | (_DASHES & ~keep)  # a '-' always precedes the digits
+    frac = lanes[n:]
+    rows[:, 2] = (frac << U64(8)) | U64(0x2E)
+    rows[:, 3] = frac >> U64(56)
+    first = 16 - n_int - np.signbit(x)
+    return rows, first, 17 + n_frac - first, ok
+
+
+def _repr_block(x: np.ndarray, sep, sep_len, other: np.ndarray, o_text: np.ndarray, o_len: np.ndarray,
+                rows: np.ndarray) -> tuple:
+    """:func:`shortest_texts` of a block: the :func:`_short_reprs` rows, and for the values
+    ``other`` (their indices in the block, ascending) the texts given, back to back.
+
+    x : (n,) float64; sep : (n, 2) uint8 or None; sep_len : (n,) int; o_text : (S,) uint8;
+    o_len : (len(other),) int; rows : (>= n, 4) uint64 scratch (one for all blocks: a
+    block's would be mapped and faulted in anew each time)
+    returns : text (S,) uint8 and the length of each value's text (n,) int64
+    """
+    rows, first, length, _ = _short_reprs(x, rows[: len(x)])
+    pool = rows.view(np.uint8).reshape(-1)
+    begin = np.arange(len(x), dtype=np.int64) * 32 + first
+    if sep is not None:  # into the rows, after the texts (which end by column 25)
+        end = begin + length
+        pool[end] = sep[:, 0]
+        pool[end + 1] = sep[:, 1]
+        length = length + sep_len
+    if len(other):
+        begin[other] = len(pool) + np.cumsum(o_len) - o_len
+        length[other] = o_len
+        pool = np.concatenate([pool, o_text])
+    return gather_ranges(pool, begin, length), length
+
+
+def _is_short(x: np.ndarray) -> np.ndarray:
+    """Which values :func:`_short_reprs` writes (its test alone)."""
+    a = np.abs(x)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return (np.rint(a * 1e8) / 1e8 == a) & (a < 1e7) & ((a >= 1e-4) | (a == 0))
+
+
+def _general_texts(x: np.ndarray, sep: np.ndarray | None, sep_len: np.ndarray | None) -> tuple:
+    """:func:`shortest_texts` by :func:`_shortest_block` alone (any value), a block at a time."""
+    texts, lengths = [], []
+    for i in range(0, len(x), _BLOCK):
+        other = _shortest_block(x[i: i + _BLOCK])
+        k = len(other.start)
+        st = np.zeros((k, 3), np.int64)
+        ln = np.zeros((k, 3), np.int64)
+        st[:, :2], ln[:, :2] = other.start, other.length
+        pool = other.pool
+        if sep is not None:
+            st[:, 2] = len(pool) + 2 * np.arange(k)
+            ln[:, 2] = sep_len[i: i + _BLOCK]
+            pool = np.concatenate([pool, sep[i: i + _BLOCK].ravel()])
+        texts.append(gather_ranges(pool, st.ravel(), ln.ravel()))
+        lengths.append(ln.sum(axis=1))
+    if not texts:
+        return np.zeros(0, np.uint8), np.zeros(0, np.int64)
+    return np.concatenate(texts), np.concatenate(lengths)
 
 
 def _shortest_block(x: np.ndarray) -> Pieces:

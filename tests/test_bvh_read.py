@@ -275,6 +275,48 @@ def test_crlf_tabs_and_braces_on_name_lines():
     assert bvh_bytes(sk, m) == text.encode()
 
 
+@pytest.mark.parametrize("layout", ["one space", "two spaces", "trailing space", "crlf", "tabs", "blank lines"])
+@pytest.mark.parametrize("name", ["Leg", "Bein\u00e9"])  # a non-ASCII joint name: byte and character offsets differ
+def test_any_spacing_reads_and_edits_alike(layout, name):
+    # The reader's path for bodies one separator apart and its general one give the same
+    # values; changed values are spliced into the text as written, in either case.
+    sep, end = {"one space": (" ", "\n"), "two spaces": ("  ", "\n"), "trailing space": (" ", " \n"),
+                "crlf": (" ", "\r\n"), "tabs": ("\t", "\n"), "blank lines": (" ", "\n")}[layout]
+
+    def lines(rows):
+        return "".join(sep.join(r) + end for r in rows) + ("\n\n" if layout == "blank lines" else "")
+
+    rows = [["1", "2.5", "-3", "4", "5.25", "6", "7", "8", "9"], ["-1.5", "2", "3", "4", "5", "6", "7", "8", "-9.125"]]
+    head = SMALL.split("MOTION")[0].replace("Leg", name) + "MOTION\nFrames: 2\nFrame Time: 0.01\n"
+    text = head + lines(rows)
+    sk, m = parse_bvh(text, "s.bvh")
+    _, ref = parse_bvh(SMALL.split("MOTION")[0] + "MOTION\nFrames: 2\nFrame Time: 0.01\n"
+                       + "".join(" ".join(r) + "\n" for r in rows))
+    assert np.array_equal(m.angles, ref.angles) and np.array_equal(m.root, ref.root)
+    assert bvh_bytes(sk, m) == text.encode()
+    angles = m.angles.copy()
+    angles[0, 0, 2] = np.deg2rad(4.75)  # the root's Zrotation, the frame's 4th value
+    angles[1, sk.index[name], 1] = np.deg2rad(-9.5)  # the joint's Yrotation, the file's last value
+    rows[0][3], rows[1][8] = "4.75", "-9.5"
+    assert bvh_bytes(sk, m.with_changes(angles=angles)) == (head + lines(rows)).encode()
+
+
+def test_a_bad_number_is_named_on_its_line_in_a_long_body(cmu_bvh):
+    # the reader's path for bodies one separator apart names the line of a bad token
+    text = bvh_path().read_text()
+    lines = text.split("\n")
+    k = lines.index("MOTION") + 3 + 2000  # frame 2000
+    words = lines[k].split(" ")
+    words[40] = "1.2.3"
+    lines[k] = " ".join(words)
+    with pytest.raises(ParseError, match=rf"^c\.bvh:{k + 1}: expected a number, found '1\.2\.3'$"):
+        parse_bvh("\n".join(lines), "c.bvh")
+    words[40] = "1e999"
+    lines[k] = " ".join(words)
+    with pytest.raises(ParseError, match=rf"^c\.bvh:{k + 1}: expected a finite number, found '1e999'$"):
+        parse_bvh("\n".join(lines), "c.bvh")
+
+
 # ----------------------------------------------------------------------------- fuzz
 _FUZZ_BASE = None
 

@@ -147,3 +147,47 @@ def test_preimage_of_any_memory_order_with_operands(rng):
                 if cand - b == t:
                     want = cand
         assert c == want
+
+
+PLAIN_BYTES = re.compile(rb"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+
+
+@pytest.mark.parametrize("apart", [False, True])
+def test_parse_ending_is_float(apart, rng):
+    # parse_decimals_ending: the word reader that ends at each token's end ("-17.3198",
+    # "0", "5."), the '-' + 8 bytes path and the copied-out rest, on an unpadded buffer,
+    # with the lengths given or the tokens one separator apart; hostile bytes included
+    chars = list(b"0123456789.-+,/e") + [0x7F, 0xC3, 0xFF]
+    tokens = [bytes(rng.choice(chars, rng.integers(1, 12)).tolist()) for _ in range(20_000)]
+    x = rng.normal(size=20_000) * 10.0 ** rng.integers(-2, 6, 20_000)
+    tokens += [f"{v:.{k}f}".encode() for v, k in zip(x.tolist(), rng.integers(0, 8, 20_000).tolist())]
+    tokens += [b"-", b".", b"-.", b"5.", b".5", b"-.5", b"+5", b"--5", b"-+5", b"5-", b"1,5", b"1/5", b"00000000",
+               b"-00000000", b"000000000", b"-0", b"12345678", b"-12345678", b"-1234.678", b"--1234.56",
+               b"-123.4567", b"123456789", b"1e5", b"-0.395121", b"\xc3\xa9"]
+    data = b"HEADER:\n" + b" ".join(tokens) + b"\n"  # the header: the words before the first token
+    lengths = np.array([len(t) for t in tokens])
+    ends = 8 + np.cumsum(lengths + 1) - 1
+    buf = np.frombuffer(data, np.uint8)
+    values, plain = numtext.parse_decimals_ending(buf, ends.astype(np.int32), None if apart else lengths, first=8)
+    for tok, v, ok in zip(tokens, values.tolist(), plain.tolist()):
+        assert ok == bool(PLAIN_BYTES.fullmatch(tok)), tok
+        assert _bits(v) == _bits(float(tok)) if ok else v == 0, tok
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n"])
+def test_shortest_lines_are_repr(newline, rng):
+    # frame lines of mostly short decimals (the 8-digit writer) with 17-digit values,
+    # zeros, the range edges and values the fast test must refuse, in blocks of either kind
+    x = rng.normal(size=(900, 37)) * 10.0 ** rng.integers(-5, 9, (900, 37))
+    for k in range(10):
+        x[:, k::10] = np.round(x[:, k::10], k)
+    x[::7] = rng.normal(size=x[::7].shape) * 50  # whole lines of 17-digit values
+    edges = np.array([0.0, -0.0, 1e-4, 9.999999999999999e-05, 1e7, 9999999.99999999, 9999999.999999998, 1e-8,
+                      0.00010001, 1.0, 10.0, 0.5, 1e15, 5e-324, 1e300, -123.456, 99999999.0, 0.1 + 0.2])
+    x.ravel()[: 3 * len(edges)] = np.concatenate([edges, np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf)])
+    want = "".join(" ".join(repr(v) for v in row) + newline for row in x.tolist())
+    assert numtext.shortest_lines(x, newline).decode() == want
+    assert numtext.shortest_strings(x.ravel()) == [repr(v) for v in x.ravel().tolist()]
+    y = rng.normal(size=(500, 40)) * 50  # blocks of 17-digit values only: the general writer alone
+    y[3, 5] = 0.25
+    assert numtext.shortest_lines(y, newline).decode() == "".join(" ".join(map(repr, r)) + newline for r in y.tolist())
