@@ -94,6 +94,32 @@ def input_base(sk: Skeleton, pr: Problem, pre: Problem, root: np.ndarray, q_pre:
     return Base(H, start), fk
 
 
+def shifts_bones(sk: Skeleton, pr: Problem, motion) -> bool:
+    """Whether a bone of ``pr``'s FK set (other than the root) has ``tx ty tz l`` dofs that
+    ``motion`` moves: the chain FK leaves them out, so bases taken along such a set must
+    come from the full FK (:func:`base_from_pose`)."""
+    if motion.translation is None and motion.stretch is None:
+        return False
+    return any(b != 0 and any(d.lower() in ("tx", "ty", "tz", "l") for d in sk.dofs[b]) for b in pr.bones)
+
+
+def base_from_pose(sk: Skeleton, pr: Problem, rotation: np.ndarray, end: np.ndarray, H: np.ndarray,
+                   start: np.ndarray) -> None:
+    """Write ``pr``'s :class:`Base` of F frames from a full FK of them (``kinematics.Pose``).
+
+    rotation : (F, J, 3, 3) the bones' world rotations ``W``; end : (F, J, 3) [file units];
+    H, start : (S, 3, 3, F) and (S, 3, F), written (``(W_parent C_b)^T`` and the parent's
+    end per base slot; the root slot's entry is left as it is)
+    """
+    for i, s in enumerate(base_slots(pr)):
+        b = int(pr.bones[s])
+        if b == 0:
+            continue
+        p = int(sk.parents[b])
+        H[i] = np.einsum("fij,jk->kif", rotation[:, p], sk.C[b])  # (W_p C_b)^T, frames last
+        start[i] = end[:, p].T
+
+
 def check_supported(sk: Skeleton, pr: Problem, motion) -> None:
     """Chain bones with ``tx ty tz l`` dofs are not handled by the chain FK: say so."""
     bad = [sk.names[b] for b in pr.bones if b != 0 and any(d.lower() in ("tx", "ty", "tz", "l") for d in sk.dofs[b])]

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..kinematics import forward_kinematics
+from ..kinematics import motion_fk
 from ..skeleton import Motion, Skeleton
 from . import tasks
 from .activity import Activity, activity
@@ -70,8 +70,8 @@ def _pair_errors(sk: Skeleton, original: Motion, final: Motion, contacts, chunk:
         if lo == hi:
             continue
         sl = slice(a, b)
-        a_in = forward_kinematics(sk, original.root[sl], original.angles[sl]).end[:, eff] * mpu
-        a_out = forward_kinematics(sk, final.root[sl], final.angles[sl]).end[:, eff] * mpu
+        a_in = motion_fk(sk, original, frames=sl).end[:, eff] * mpu
+        a_out = motion_fk(sk, final, frames=sl).end[:, eff] * mpu
         f, k = act.frame[lo:hi] - a, slot[act.contact[lo:hi]]
         e = start[act.contact[lo:hi]] + act.row[lo:hi]
         p = a_in[f, k]

@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..kinematics import forward_kinematics
+from ..kinematics import motion_fk
 from ..skeleton import Skeleton
 from .chains import Problem
 
@@ -89,7 +89,7 @@ def bone_clearances(sk: Skeleton, motion, bones, obstacles, chunk: int = 4096) -
     mpu = sk.metres_per_unit
     for a in range(0, T, chunk):
         sl = slice(a, min(T, a + chunk))
-        pose = forward_kinematics(sk, motion.root[sl], motion.angles[sl])
+        pose = motion_fk(sk, motion, frames=sl)
         r = bone_clearance(pose.start[:, bones[keep]] * mpu, pose.end[:, bones[keep]] * mpu, obstacles)
         out[sl, keep] = r.clearance
     return out
