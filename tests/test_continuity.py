@@ -371,3 +371,26 @@ def test_a_foot_plant_steps_within_the_bound_on_a_real_clip(monkeypatch):
     assert ex.max() <= continuity.TOLERANCE_M
     assert res.checked.max_added_step_m == pytest.approx(max(ex.max(), 0.0), abs=1e-9)
     assert (res.checked.status[res.checked.status != "free"] == "ok").all()
+
+
+def test_a_polished_frame_moves_only_the_chains_active_on_it(sk02, punch):
+    """A set of frames solved at once where one group's contact ends inside it: on the
+    frames after its end that contact's chain dofs are held (bounds lo = hi = their
+    value), as the solve leaves dofs off a frame's active chains alone."""
+    from retarget.ik import ramps
+    from retarget.ik.activity import activity
+    from retarget.ik.loop import Clip
+
+    p = ends_m(sk02, punch)
+    left = window("lhand", "lclavicle", punch.n_frames, 880, 905, p[890, sk02.bone("lhand")] + [0, 0.05, 0], blend=0)
+    ct = punch_window(sk02, punch) + [left]
+    cfg = SolverConfig()
+    angles = solve(sk02, punch, ct, cfg).motion.angles
+    steps = continuity.Steps(sk02, punch, ct, angles)
+    frames = np.arange(903, 909)  # the left hand's contact ends at 905
+    clip = Clip(sk02, punch, ct, cfg, [], activity(ct, punch.n_frames))
+    rp = ramps._Ramp(clip, angles, steps.p_in, steps.allow, frames, {1}, None)
+    after = frames > 905
+    assert (rp.lo[after] == rp.hi[after]).all() and (rp.hi[after] == rp.q0[after]).all()
+    assert (rp.lo[~after] < rp.hi[~after]).any(axis=1).all()
+    assert (rp.freedom[~after] >= ramps.MIN_FREEDOM).all()

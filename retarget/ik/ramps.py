@@ -132,6 +132,14 @@ class _Ramp:
         q_in = motion.angles[idx][:, self.vb, self.va]  # (L, n) [rad]
         self.lo, self.hi = allowed_range(column_limits(sk, var)[None], q_in[self.here], config.joint_limits)
         self.q0 = np.clip(self.work[self.here][:, self.vb, self.va], self.lo, self.hi)  # (K, n)
+        # on each frame only the chains of the contacts active there move (as in the solve:
+        # dofs off a frame's chains keep their values)
+        self.freedom = np.zeros(K, np.int64)  # (K,) free dofs beyond the contacts' 3 rows each
+        for k in range(K):
+            bones = {b for c in cid[k].tolist() if c >= 0 for b in sk.chain(contacts[c].start, contacts[c].effector)}
+            held = np.array([int(b) not in bones for b in self.vb], dtype=bool)
+            self.lo[k, held] = self.hi[k, held] = self.q0[k, held]
+            self.freedom[k] = np.count_nonzero(~held) - 3 * self.n_active[k] if self.n_active[k] else MIN_FREEDOM
         # jump_v(s) = (offset on row s+1) - (offset on row s), offsets from the input: a
         # constant on the fixed rows, q - q_in on the variable rows; jumps @ x + jump0
         off = self.work[:, self.vb, self.va] - q_in
@@ -292,7 +300,7 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     frames = np.asarray(frames)
     rp = _Ramp(clip, angles, p_in, allow, frames, members, start)
     K, n = rp.K, rp.n
-    if not n or (n - 3 * rp.n_active).min() < MIN_FREEDOM:
+    if not n or rp.freedom.min() < MIN_FREEDOM:
         return None
     x0 = np.concatenate([rp.q0.ravel(), [0.0]])
     first = rp.excess(x0)
