@@ -94,13 +94,18 @@ def input_base(sk: Skeleton, pr: Problem, pre: Problem, root: np.ndarray, q_pre:
     return Base(H, start), fk
 
 
+def _offset_bones(sk: Skeleton, pr: Problem) -> list[int]:
+    """The bones of ``pr``'s FK set (other than the root) with ``tx ty tz l`` dofs: the chain FK leaves those out."""
+    return [int(b) for b in pr.bones if b != 0 and any(d.lower() in ("tx", "ty", "tz", "l") for d in sk.dofs[b])]
+
+
 def shifts_bones(sk: Skeleton, pr: Problem, motion) -> bool:
     """Whether a bone of ``pr``'s FK set (other than the root) has ``tx ty tz l`` dofs that
     ``motion`` moves: the chain FK leaves them out, so bases taken along such a set must
     come from the full FK (:func:`base_from_pose`)."""
     if motion.translation is None and motion.stretch is None:
         return False
-    return any(b != 0 and any(d.lower() in ("tx", "ty", "tz", "l") for d in sk.dofs[b]) for b in pr.bones)
+    return bool(_offset_bones(sk, pr))
 
 
 def base_from_pose(sk: Skeleton, pr: Problem, rotation: np.ndarray, end: np.ndarray, H: np.ndarray,
@@ -122,7 +127,7 @@ def base_from_pose(sk: Skeleton, pr: Problem, rotation: np.ndarray, end: np.ndar
 
 def check_supported(sk: Skeleton, pr: Problem, motion) -> None:
     """Chain bones with ``tx ty tz l`` dofs are not handled by the chain FK: say so."""
-    bad = [sk.names[b] for b in pr.bones if b != 0 and any(d.lower() in ("tx", "ty", "tz", "l") for d in sk.dofs[b])]
+    bad = [sk.names[b] for b in _offset_bones(sk, pr)]
     if bad:
         raise RetargetError(f"IK chains through bones with translation/length dofs are not supported: {', '.join(bad)}")
 

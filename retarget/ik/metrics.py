@@ -33,28 +33,32 @@ class ContactErrors(NamedTuple):
 
 
 def contact_errors(sk: Skeleton, original: Motion, final: Motion, contacts: Sequence[ContactTargets],
-                   chunk: int = 4096) -> ContactErrors:
+                   chunk: int = 4096, act: Activity | None = None) -> ContactErrors:
     """The distance of every active effector in ``final`` from its blended goal, per frame and per contact.
 
     The goal ``p_in + w (target - p_in)`` is blended from the effector's position in
     ``original`` (the solver's goal, :func:`pool.goals`; on full-weight frames the target,
     to rounding). One FK of each motion per ``chunk`` frames that have active pairs, of every
     bone, reading the effectors only.
+    act : the contacts' :class:`Activity` on the motions' frames (None: built here; e.g.
+        ``Activity.take(frames)`` with ``original.take(frames)``: the errors of some frames)
     """
-    act, err = _pair_errors(sk, original, final, contacts, chunk)
+    act, err = _pair_errors(sk, original, final, contacts, chunk, act)
     per_frame = np.zeros(final.n_frames)
     np.maximum.at(per_frame, act.frame, err)
     order = np.argsort(act.contact, kind="stable")  # per contact, in frame (= row) order
-    per_contact = np.split(err[order], np.cumsum([len(c.frames) for c in contacts])[:-1]) if contacts else []
+    counts = np.bincount(act.contact, minlength=len(contacts))  # (every row's, for a whole clip)
+    per_contact = np.split(err[order], np.cumsum(counts)[:-1]) if contacts else []
     return ContactErrors(per_frame, per_contact)
 
 
-def _pair_errors(sk: Skeleton, original: Motion, final: Motion, contacts, chunk: int) -> tuple[Activity, np.ndarray]:
+def _pair_errors(sk: Skeleton, original: Motion, final: Motion, contacts, chunk: int,
+                 act: Activity | None = None) -> tuple[Activity, np.ndarray]:
     """(Activity, (N,) [m]): every active pair's distance of its effector in ``final`` from
     its blended goal (blended from the effector in ``original``, see :func:`pool.goals`); one
     FK of each motion per ``chunk`` frames that have pairs."""
     T = final.n_frames
-    act = activity(contacts, T)
+    act = activity(contacts, T) if act is None else act
     err = np.zeros(len(act.frame))
     if not contacts:
         return act, err

@@ -33,7 +33,7 @@ import numpy as np
 from . import continuity, ramps
 from .config import ContactTargets, blended_goal
 from .loop import Clip, State, Trial, solve_set
-from .metrics import active_clearance
+from .metrics import active_clearance, contact_errors
 
 
 #: iterations at most of a warm-started solve (a good start converges in a few)
@@ -484,13 +484,13 @@ def _polish(clip: Clip, state: State, steps: continuity.Steps, warm: np.ndarray,
     frames = np.sort(np.concatenate(runs))
     angles = np.array([seeds[f] for f in frames.tolist()])
     # taken as it is (see the docstring); the iteration counts stay the solve's
-    error = ramps.frame_errors(clip, steps.p_in, frames, angles)
+    sub, sub_act = clip.motion.take(frames), act.take(frames)
+    error = contact_errors(clip.sk, sub, sub.with_changes(angles=angles), contacts, act=sub_act).per_frame
     converged = error <= clip.config.epsilon
     if clip.obstacles:
-        now = active_clearance(clip.sk, clip.motion.take(frames).with_changes(angles=state.angles[frames]),
-                               contacts, clip.obstacles, act.take(frames))
-        new = active_clearance(clip.sk, clip.motion.take(frames).with_changes(angles=angles),
-                               contacts, clip.obstacles, act.take(frames))
+        now = active_clearance(clip.sk, sub.with_changes(angles=state.angles[frames]), contacts, clip.obstacles,
+                               sub_act)
+        new = active_clearance(clip.sk, sub.with_changes(angles=angles), contacts, clip.obstacles, sub_act)
         deeper = np.minimum(new, 0.0) < np.minimum(now, 0.0)
         runs = [run for run in runs if not deeper[np.searchsorted(frames, run)].any()]
         if not runs:

@@ -122,12 +122,13 @@ def admit(sk: Skeleton, pr: Problem, pre: Problem, motion: Motion, frames, gid, 
     pool = Pool(np.empty((6, n, F)), np.empty((5, F)), np.zeros((6, F), dtype=np.int64), np.empty((C + S, 3, F)),
                 np.empty((S, 3, 3, F)))
     _, fk = input_base(sk, pr, pre, motion.root[frames], q_pre, H=pool.base_H, start=pool.points[C:])
-    slot = {int(b): i for i, b in enumerate(pre.bones)}
-    p_in = fk.end[[slot[int(b)] for b in pr.bones[pr.effector_slot]]].transpose(2, 0, 1) * mpu  # (F, C, 3) [m]
     if shifts_bones(sk, pre, motion):  # a bone above the chains is shifted or stretched: the full FK says where
         pose = motion_fk(sk, motion, frames=frames)
         base_from_pose(sk, pr, pose.rotation, pose.end, pool.base_H, pool.points[C:])
-        p_in = pose.end[:, pr.bones[pr.effector_slot]] * mpu
+        p_in = pose.end[:, pr.bones[pr.effector_slot]] * mpu  # (F, C, 3) [m]
+    else:
+        slot = {int(b): i for i, b in enumerate(pre.bones)}
+        p_in = fk.end[[slot[int(b)] for b in pr.bones[pr.effector_slot]]].transpose(2, 0, 1) * mpu
     col = {(int(b), int(a)): i for i, (b, a) in enumerate(v)}
     var = pr.variables
     q, lo, hi = pool.q, pool.lo, pool.hi

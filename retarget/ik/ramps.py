@@ -34,12 +34,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import RetargetError
 from ..kinematics import dof_table, motion_fk
 from .chains import build_problem
 from .config import blended_goal
 from .continuity import TOLERANCE_M
-from .jacobian import chain_fk, check_supported, root_base
+from .jacobian import chain_fk, root_base, shifts_bones
 from .limits import allowed_range, column_limits
 from .tasks import search_cutoff
 
@@ -66,13 +65,11 @@ def _fk_of(sk, motion, idx: np.ndarray, bones: np.ndarray, var: np.ndarray):
     ((n, 2) bone, axis) (L, n, 3) and the starts of their bones (L, n, 3) [m].
 
     It poses only the bones on the root paths of ``bones`` (a chain FK from the root),
-    unless one of them has translation or length dofs (then the skeleton's full FK).
+    unless the motion shifts or stretches one of them (then the skeleton's full FK).
     """
     mpu = sk.metres_per_unit
     pr = build_problem(sk, [("root", sk.names[int(b)]) for b in bones])
-    try:
-        check_supported(sk, pr, motion)
-    except RetargetError:
+    if shifts_bones(sk, pr, motion):
         column = {d: i for i, d in enumerate(dof_table(sk))}
         cols = np.array([column[(int(b), int(a))] for b, a in var], dtype=np.int64)
 
@@ -349,19 +346,3 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     out[:, rp.vb, rp.va] = q
     return out
 
-
-def frame_errors(clip, p_in: np.ndarray, frames: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """(K,) [m] per frame the largest distance of an active contact's effector from its
-    blended goal, ``frames`` (K,) posed with ``angles`` ((K, J, 3) [rad]); p_in : (T, J, 3)
-    [m] the input's bone ends (the goals are blended from them)."""
-    sk, motion, contacts, _, _, act = clip
-    end = motion_fk(sk, motion, frames=frames, angles=angles).end * sk.metres_per_unit
-    cid, rows = act.table(frames)
-    out = np.zeros(len(frames))
-    for k, f in enumerate(np.asarray(frames).tolist()):
-        for c, r in zip(cid[k].tolist(), rows[k].tolist()):
-            if c >= 0:
-                ct, e = contacts[c], sk.bone(contacts[c].effector)
-                goal = blended_goal(p_in[f, e], ct.weights()[r], ct.target[r])
-                out[k] = max(out[k], float(np.linalg.norm(end[k, e] - goal)))
-    return out
