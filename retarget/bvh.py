@@ -205,9 +205,9 @@ def _layout_columns(plan: _Plan) -> tuple:
             np.array(base, np.float64))
 
 
-def _cells(motion: Motion, cols, arrays=None) -> np.ndarray:
+def _cells(motion: Motion, cols) -> np.ndarray:
     """(T, C) the motion values behind each channel ([rad] for rotations, translations)."""
-    root, angles, translation = arrays or (motion.root, motion.angles, motion.translation)
+    root, angles, translation = motion.root, motion.angles, motion.translation
     kind, bone, axis, _ = cols
     T = angles.shape[0]
     out = np.zeros((T, len(kind)))

@@ -266,10 +266,17 @@ def _digit_lanes(w: np.ndarray) -> np.ndarray:
 
 
 def _eight_digits(v: np.ndarray) -> np.ndarray:
-    """Integer value of 8 digit lanes (lane 0 most significant, values 0..9), SWAR."""
-    v = (v * U64(2561)) >> U64(8)
-    v = ((v & U64(0x00FF00FF00FF00FF)) * U64(6553601)) >> U64(16)
-    return ((v & U64(0x0000FFFF0000FFFF)) * U64(42949672960001)) >> U64(32)
+    """Integer value of 8 digit lanes (lane 0 most significant, values 0..9), SWAR, in
+    place: ``v`` (uint64, an array of the caller's to overwrite) holds it after the call."""
+    v *= U64(2561)
+    v >>= U64(8)
+    v &= U64(0x00FF00FF00FF00FF)
+    v *= U64(6553601)
+    v >>= U64(16)
+    v &= U64(0x0000FFFF0000FFFF)
+    v *= U64(42949672960001)
+    v >>= U64(32)
+    return v
 
 
 def parse_decimals(buf: np.ndarray, start: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -456,15 +463,7 @@ def _parse_tail(words: np.ndarray, end: np.ndarray, length: np.ndarray, own: boo
     v = t & integer[key]
     v *= U64(255)  # v << 8 - v: the integer digits move up one lane, into the dot's
     v += t
-    v *= U64(2561)  # _eight_digits, in place
-    v >>= U64(8)
-    v &= U64(0x00FF00FF00FF00FF)
-    v *= U64(6553601)
-    v >>= U64(16)
-    v &= U64(0x0000FFFF0000FFFF)
-    v *= U64(42949672960001)
-    v >>= U64(32)
-    value = v.view(np.int64).astype(np.float64)  # (< 10**8: the same integer)
+    value = _eight_digits(v).view(np.int64).astype(np.float64)  # (< 10**8: the same integer)
     value /= divisor[key]  # m < 10**8 and 10**k exact: one rounding, as float()
     return value, ok
 
