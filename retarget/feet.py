@@ -40,7 +40,9 @@ the ground is raised as a whole. The ground is ``ground_m``, else the
 
 Contacts (:func:`hold`, :func:`with_contacts`): each pinned piece is one ContactTargets
 ``foot:<bone>#<n>`` (n counts the pieces of that point, left-alone ones too, from 0;
-design 4b) on the chain ``start .. bone``, easing in and out over ``blend_frames``; where
+design 4b) on the chain ``start .. bone``, easing in and out over ``blend_frames``: an
+eased goal is the input moved by the correction of the plant's edge frame times the
+ramp's weight (the foot keeps the input's motion while the correction fades); where
 the foot's two points ease at once their goals keep the foot in one piece. A piece is
 trimmed to the frames where its goals are within the leg's reach (heel-off: the stance
 leg is straight and the input's heel rises); what cannot be held for ``min_frames`` is
@@ -682,21 +684,40 @@ def _ramps(rows: list, idx: list, B: int, T: int) -> list:
     return out
 
 
+def _turned(x: np.ndarray, u: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``x`` turned by the fraction ``w`` of the rotation taking ``u`` onto ``v`` (about
+    their common normal), its length changed by ``w (|v| - |u|)``: (..., 3) vectors,
+    ``w`` (...). Where ``u`` is ``x`` and ``w`` is 1 that is ``v``; where ``w`` is 0, ``x``."""
+    lu, lv, lx = (np.linalg.norm(y, axis=-1) for y in (u, v, x))
+    n = np.cross(u, v)
+    sin = np.linalg.norm(n, axis=-1)
+    k = n / np.where(sin > 0, sin, 1.0)[..., None]
+    angle = w * np.arctan2(sin, np.sum(u * v, axis=-1))
+    c, s = np.cos(angle)[..., None], np.sin(angle)[..., None]
+    turned = x * c + np.cross(k, x) * s + k * np.sum(k * x, axis=-1)[..., None] * (1 - c)
+    length = lx + w * (lv - lu)
+    return turned * np.where(lx > 0, length / np.where(lx > 0, lx, 1.0), 1.0)[..., None]
+
+
 def with_contacts(sk, motion, plants: FootPlants, blend_frames: int, floor: bool = True, ends=None) -> FootPlants:
     """The plants with their contacts (the solver's goals for every foot point).
 
     Each pinned plant holds its pin on ``first..last`` and eases in and out over
     ``blend_frames`` either side (smoothstep weights w; shortened so that two plants of one
-    point never overlap). Where the foot's two points ease at once, the goals treat the
-    foot as one body: the point with the larger weight (the toe on a tie) is the anchor,
-    ``g = p + w (pin - p)`` from its input position ``p``; the other point's free
-    position is its input position moved as the anchor moved, ``q = p' + (g - p)``, and
-    its goal is ``q + w' (pin' - q)``, moved along the line to the anchor's goal so that
-    the two stay the blended foot length apart (a plain blend of two foot vectors that
-    point differently is shorter than the foot). So while the toe is held and the heel
-    lifts (or the heel is down and the toe comes down) the IK can meet both goals; a
-    goal that is not the plain blend of the input and the pin is given as a weight-1
-    target.
+    point never overlap). An eased goal fades the correction of the plant's edge frame
+    ``e`` (its first frame on the ease-in, its last on the ease-out) rather than blending
+    toward the pin: the point with the larger weight (the toe on a tie) is the anchor,
+    ``g = p + w (pin - p_e)`` from its input positions ``p`` (this frame) and ``p_e``.
+    A blend toward the fixed pin, ``p + w (pin - p)``, steps faster and faster as the
+    input foot leaves the pin at toe-off, and the knee of a straight leg turns that into
+    more than a centimetre a frame (CMU 01_01). The other point hangs off the anchor's
+    goal by the input's foot vector of this frame, turned by the fraction w' (its own
+    weight) of the turn that took the input's foot vector onto the pins' at its edge
+    frame, with its length eased the same way (:func:`_turned`). So the two goals stay a
+    foot apart, and while the toe is held and the heel lifts (or the heel is down and
+    the toe comes down) the foot pivots as the input's does and the IK can meet both
+    goals. A goal that is not the plain blend of the input and the pin (every eased
+    frame the input moves on) is given as a weight-1 target.
 
     floor : also keep the foot points on or above the ground: a free position below it
         (the input's, or ``q``) is lifted onto it first; frames where a point has no pin
@@ -732,21 +753,29 @@ def with_contacts(sk, motion, plants: FootPlants, blend_frames: int, floor: bool
                 w[frames, j], pin[frames, j] = wt, rows[i].pin
                 spans.append((i, j, frames, wt))
         p_in = P[:, ks]
+        # the frame each eased goal's correction comes from: the plant's nearest frame
+        # (its first on the ease-in, its last on the ease-out; the frame itself elsewhere)
+        src = np.repeat(np.arange(T)[:, None], len(ks), axis=1)
+        for i, j, frames, _ in spans:
+            src[frames, j] = np.clip(frames, rows[i].first, rows[i].last)
         # the anchor: the point with the larger weight (the toe, listed last, on a tie)
         anchor = len(ks) - 1 - np.argmax(w[:, ::-1], axis=1)
-        a = (np.arange(T), anchor)
-        free_anchor = lift(p_in[a])
-        goal_anchor = free_anchor + w[a][:, None] * (pin[a] - free_anchor)
-        # the other point hangs off the anchor's goal by the foot's vector, turned from the
-        # input's toward the pins' and of the blended length (a plain blend of the two
-        # vectors would be shorter in between than the foot is)
+        t = np.arange(T)
+        a = (t, anchor)
+        free = lift(p_in)
+        # an eased goal is the input moved by the fading correction of the plant's edge,
+        # so it moves with the input (a foot lifting off keeps its speed) and its offset
+        # shrinks smoothly; a blend toward a fixed pin would step faster and faster as
+        # the input leaves it
+        free_anchor = free[a]
+        goal_anchor = free_anchor + w[a][:, None] * (pin[a] - free[src[a], anchor])
+        # the other point hangs off the anchor's goal by the input's foot vector turned by
+        # the fading part of the turn that took it onto the pins at the plant's edge, and
+        # of the length eased the same way
         v_free = p_in - p_in[a][:, None, :]
         v_pin = pin - pin[a][:, None, :]
-        v = v_free + w[..., None] * (v_pin - v_free)
-        l_free, l_pin = np.linalg.norm(v_free, axis=-1), np.linalg.norm(v_pin, axis=-1)
-        length = l_free + w * (l_pin - l_free)
-        norm = np.linalg.norm(v, axis=-1)
-        v *= np.where(norm > 0, length / np.where(norm > 0, norm, 1.0), 1.0)[..., None]
+        v_edge = p_in[src, np.arange(len(ks))] - p_in[src, anchor[:, None]]
+        v = _turned(v_free, v_edge, v_pin, w)
         raw = goal_anchor[:, None, :] + v
         raw[a] = goal_anchor
         goal = lift(raw)
@@ -754,7 +783,7 @@ def with_contacts(sk, motion, plants: FootPlants, blend_frames: int, floor: bool
         lifted[a] = free_anchor[:, up] > p_in[a][:, up]
         # where the goal is the solver's own blend of the input and the pin, give it so
         plain = np.zeros((T, len(ks)), bool)
-        plain[a] = ~lifted[a]
+        plain[a] = ~lifted[a] & (src[a] == t)
         for i, j, frames, wt in spans:
             p = rows[i]
             exact = ~plain[frames, j]

@@ -343,34 +343,51 @@ def test_solving_steps_whole_never_goes_deeper_into_an_obstacle(sk02, walk, monk
     assert independent_excess(sk02, walk, out.motion, ct).max() <= continuity.TOLERANCE_M
 
 
-def test_a_foot_plant_steps_within_the_bound_on_a_real_clip(monkeypatch):
-    """CMU 03_01 with its feet pinned: where a heel lifts while the toe stays down, the
-    knee of a nearly straight leg stepped ~1.2 cm beyond the goals' change; the steps
-    solved again whole bring every transition within the 1 cm (an FK of its own here)."""
+def _feet_pinned(clip: str, asf: str):
+    """A CMU clip with its feet pinned: a function giving (targets, checked result)."""
     import tomllib
 
     from retarget.pipeline import stages
     from retarget.pipeline.config import config_from_dict
 
     body = '[input]\nclips = "."\n[feet]\nenabled = true\nfeet = ["ltoes", "rtoes"]\nstart = ["lfemur", "rfemur"]\n'
-    cfg = config_from_dict(tomllib.loads(body), cmu_path("03_01.amc").parent)
-    task = stages.ClipTask("03_01", str(cmu_path("03_01.amc")), str(cmu_path("03.asf")))
+    cfg = config_from_dict(tomllib.loads(body), cmu_path(clip + ".amc").parent)
+    task = stages.ClipTask(clip, str(cmu_path(clip + ".amc")), str(cmu_path(asf)))
 
     def written():
         tg = stages.targets(stages.load(task, cfg), cfg)
-        res = stages.check(stages.solve(tg, cfg), cfg)
-        return tg, res
+        return tg, stages.check(stages.solve(tg, cfg), cfg)
+    return written
 
+
+def _assert_within_the_bound(tg, res):
+    sk, motion, plants = tg.loaded.skeleton, tg.loaded.motion, list(tg.all_contacts)
+    ex = independent_excess(sk, motion, res.motion, plants)
+    assert ex.max() <= continuity.TOLERANCE_M
+    assert res.checked.max_added_step_m == pytest.approx(max(ex.max(), 0.0), abs=1e-9)
+
+
+def test_a_foot_plant_steps_within_the_bound_on_a_real_clip(monkeypatch):
+    """CMU 03_01 with its feet pinned: where a heel lifts while the toe stays down, the
+    knee of a nearly straight leg stepped ~1.2 cm beyond the goals' change; the steps
+    solved again whole bring every transition within the 1 cm (an FK of its own here)."""
+    written = _feet_pinned("03_01", "03.asf")
     with monkeypatch.context() as m:
         m.setattr(sys.modules["retarget.ik.passes"], "POLISH_STEPS", 0)
         tg, rough = written()
     tg, res = written()
-    sk, motion, plants = tg.loaded.skeleton, tg.loaded.motion, list(tg.all_contacts)
-    assert independent_excess(sk, motion, rough.motion, plants).max() > 0.011
-    ex = independent_excess(sk, motion, res.motion, plants)
-    assert ex.max() <= continuity.TOLERANCE_M
-    assert res.checked.max_added_step_m == pytest.approx(max(ex.max(), 0.0), abs=1e-9)
+    assert independent_excess(tg.loaded.skeleton, tg.loaded.motion, rough.motion, list(tg.all_contacts)).max() > 0.011
+    _assert_within_the_bound(tg, res)
     assert (res.checked.status[res.checked.status != "free"] == "ok").all()
+
+
+def test_feet_easing_off_a_straight_leg_step_within_the_bound():
+    """CMU 01_01 with its feet pinned: heel and toe eased out together at toe-off, the
+    knee of the straight leg stepped 10.2 mm beyond the goals' change while the goals
+    blended toward the pins the input foot was leaving; with the edge's correction fading
+    every transition is within the bound."""
+    tg, res = _feet_pinned("01_01", "01.asf")()
+    _assert_within_the_bound(tg, res)
 
 
 def test_a_polished_frame_moves_only_the_chains_active_on_it(sk02, punch):

@@ -127,6 +127,44 @@ def test_blended_goals_keep_the_foot_in_one_piece(sk02, walk):
         assert d_in.min() - 1e-4 <= d.min() and d.max() <= d_in.max() + 1e-4
 
 
+def test_an_eased_goal_fades_the_plants_edge_correction(sk02, walk):
+    """On an ease the goal is the input moved by the plant's edge correction times the
+    ramp's weight: the correction shrinks smoothly while the foot moves as the input's does
+    (a blend toward the fixed pin stepped faster and faster as the input foot left it)."""
+    from retarget.contacts import smoothstep_ramp
+
+    config = FeetConfig(enabled=True, ankles=(), floor=False)  # toe tips alone: each its own anchor
+    plants = detect(sk02, walk, config)
+    end = motion_fk(sk02, walk).end * sk02.metres_per_unit
+    ramp = smoothstep_ramp(config.blend_frames)
+    eased = 0
+    for p in plants.plants:
+        if p.status != "pinned":
+            continue
+        c = p.contact
+        p_in = end[c.frames, sk02.index[p.bone]]
+        offset = c.weights()[:, None] * (c.target - p_in)  # the solver's goal minus the input
+        edge = np.clip(c.frames, p.first, p.last)
+        distance = np.abs(c.frames - edge)
+        weight = np.where(distance > 0, ramp[config.blend_frames - np.maximum(distance, 1)], 1.0)
+        want = weight[:, None] * (p.pin - end[edge, sk02.index[p.bone]])
+        np.testing.assert_allclose(offset, want, atol=1e-12, err_msg=p.name)
+        eased += int(np.sum(distance > 0))
+    assert eased >= 40
+
+
+def test_turned_vectors():
+    """``feet._turned``: the fraction w of the turn from u onto v, the length eased as well."""
+    u, v = np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
+    np.testing.assert_allclose(feet._turned(u, u, v, np.array(1.0)), v, atol=1e-15)
+    np.testing.assert_allclose(feet._turned(u, u, v, np.array(0.0)), u, atol=1e-15)
+    half = feet._turned(u, u, v, np.array(0.5))  # 45 deg in the plane of u and v, length 1.5
+    np.testing.assert_allclose(half, 1.5 * np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0]), atol=1e-15)
+    x = np.array([0.0, 0.0, 3.0])  # along the turn's axis: only the length changes
+    np.testing.assert_allclose(feet._turned(x, u, v, np.array(0.5)), [0.0, 0.0, 3.5], atol=1e-15)
+    np.testing.assert_allclose(feet._turned(u, u, u, np.array(0.7)), u, atol=1e-15)  # no turn
+
+
 def _still_clip(sk02, walk, slide_m, T, frames):
     """One walk pose repeated; the whole body slides along x by ``slide_m`` per frame on ``frames``."""
     root = np.repeat(walk.root[[30]], T, axis=0).copy()
@@ -226,7 +264,7 @@ def test_a_plant_made_worse_is_restored_without_a_snap(tmp_path, sk02, walk):
     np.testing.assert_array_equal(out[t][:, leg], walk.angles[t][:, leg])  # the plant's frames: the input
     # the report's contact errors describe the restored file: the toe is where the input has it
     c = [ct.name for ct in tg.all_contacts].index("foot:ltoes#1")
-    pin = tg.all_contacts[c].target[-1]
+    pin = victim.pin  # the goal on the plant's own frames
     toe_in = motion_fk(sk02, walk).end[t, sk02.index["ltoes"]] * sk02.metres_per_unit
     rows = np.searchsorted(tg.all_contacts[c].frames, t)  # errors are stored per contact, on its frames
     np.testing.assert_allclose(result.contact_error_m[c][rows], np.linalg.norm(toe_in - pin, axis=1), atol=1e-9)
