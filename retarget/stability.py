@@ -17,6 +17,10 @@ ROLLBACKS = ("continuous", "original", "previous")
 FALLBACK_ROUNDS = 12
 #: [m] a fallback may step this much more beyond its goals than the raw solution did
 RAW_SLACK_M = 0.002
+#: kept frames either side of a fallback stretch solved together with it (held on their goals)
+SMOOTH_REACH = 2
+#: fallback stretches with their neighbours longer than this are left as filled
+SMOOTH_FRAMES = 30
 
 
 @dataclass(frozen=True)
@@ -139,11 +143,14 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
                                     obstacles, act.take(frames))
 
         clear_at = clearance_at if obstacles and contacts else None
+        from .ik.loop import Clip
+
+        clip = Clip(sk, original, contacts, solver, obstacles, act)
         steps = solution.steps if finite.all() else None
         if steps is None or steps.original is not original:
             steps = continuity.Steps(sk, original, contacts, safe)
         out, ok, added = _continuous(steps, safe, static_ok, active, (vb, va), moved, max_jump,
-                                     bounds, reasons, stability.max_jump_deg, clear_at)
+                                     bounds, reasons, stability.max_jump_deg, clear_at, clip)
     else:
         out, ok = _snap(original, safe, static_ok, active, (vb, va), moved, max_jump, reasons, stability)
         added = continuity.max_added_step(sk, original, original.with_changes(angles=out), contacts)
@@ -241,7 +248,7 @@ def _run_sizes(ok: np.ndarray, linked: np.ndarray) -> np.ndarray:
 
 
 def _continuous(steps, safe, static_ok, active, dofs, moved, max_jump, bounds, reasons, max_jump_deg,
-                clear_at=None):
+                clear_at=None, clip=None):
     """The continuous fallback (design section 4): unstable frames get :func:`fill_offsets`
     from their stable neighbours (clipped into the limits policy's range), and frames whose
     kept solution or fallback still steps too far are added to the fallback, round after round.
@@ -260,6 +267,8 @@ def _continuous(steps, safe, static_ok, active, dofs, moved, max_jump, bounds, r
     clear_at : (angles (T, J, 3), frames (K,)) -> (K,) clearance [m] of those frames, or
         None without obstacles: a stable frame is not dropped for the continuity rule
         where its fallback would penetrate
+    clip : the solve's :class:`ik.loop.Clip`: fallback stretches that still step too far
+        are then solved whole (:func:`_smooth_fallback`)
     returns : angles (T, J, 3) [rad], ok (T,) bool (False: rolled back to the fallback),
         the largest step of the returned motion beyond its goals [m]
     """
@@ -330,7 +339,61 @@ def _continuous(steps, safe, static_ok, active, dofs, moved, max_jump, bounds, r
                 reasons[f].append(f"fallback keeps {share:.0%} of its offset to stay clear of an obstacle")
         if len(fb) and T > 1 and (shares < 1.0).any():
             excess = steps.excess_with(fb, steps.ends(out, fb))
+    if clip is not None and T > 1 and (excess > continuity.TOLERANCE_M).any():
+        out, moved_too = _smooth_fallback(clip, steps, out, ok, active, excess)
+        if len(moved_too):
+            changed = np.union1d(np.flatnonzero(active & ~ok), moved_too)
+            excess = steps.excess_with(changed, steps.ends(out, changed))
     return out, ok, float(max(excess.max(), 0.0)) if len(excess) else 0.0
+
+
+def _smooth_fallback(clip, steps, out, ok, active, excess):
+    """Fallback stretches that still step beyond their goals, each solved whole with up to
+    SMOOTH_REACH kept frames either side (:func:`ik.ramps.minimax_ramp`): the largest
+    excess step over the stretch minimised with the fallback frames' effectors free (they
+    are rolled back: no goal to keep) and the kept frames' held where they are, within the
+    limits policy's range, no dof jumping further than the filled motion's largest jump
+    or 10 deg, no chain bone entering an obstacle it is clear of. Interpolated offsets
+    cannot go round an obstacle, and a stretch between two different arm poses can swing
+    a bone further than either; this finds the pose between them.
+
+    out : (T, J, 3) [rad] the filled motion (changed in place); excess : (T-1,) [m] its
+    steps beyond the goals
+    returns : out, (F,) the kept frames it moved (their goals still met within epsilon)
+    """
+    from .ik import ramps
+
+    T = len(out)
+    fb = active & ~ok
+    kept = ok & active
+    act, contacts = clip.act, clip.contacts
+    runs = []
+    for f in np.flatnonzero(excess > continuity.TOLERANCE_M).tolist():
+        if not (fb[f] or fb[f + 1]):
+            continue
+        a = b = f if fb[f] else f + 1
+        while a > 0 and fb[a - 1]:
+            a -= 1
+        while b < T - 1 and fb[b + 1]:
+            b += 1
+        lo, hi = a, b
+        while a > max(lo - SMOOTH_REACH, 0) and kept[a - 1]:
+            a -= 1
+        while b < min(hi + SMOOTH_REACH, T - 1) and kept[b + 1]:
+            b += 1
+        if b - a + 1 <= SMOOTH_FRAMES and (not runs or runs[-1][-1] < a):
+            runs.append(np.arange(a, b + 1))
+    moved_too = []
+    for run in runs:
+        cid = act.table(run)[0]
+        start = None
+        for members in ramps.groups(clip.sk, contacts, set(cid[cid >= 0].tolist())):
+            solved = ramps.minimax_ramp(clip, out, steps.p_in, steps.allow, run, members, start, free=fb[run])
+            start = solved if solved is not None else start
+        if start is not None:
+            out[run] = start
+            moved_too.extend(run[kept[run]].tolist())
+    return out, np.array(sorted(moved_too), dtype=np.int64)
 
 
 #: bisection steps for the share of a fallback's offset that keeps a frame clear

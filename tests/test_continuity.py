@@ -277,6 +277,38 @@ def test_a_fast_ramp_is_solved_whole_within_the_bound(sk02, punch, monkeypatch):
     assert np.linalg.norm(p - goal, axis=1).max() <= cfg.epsilon
 
 
+def test_a_fallback_stretch_is_solved_whole_round_an_obstacle(sk02, punch, monkeypatch):
+    """A ball beside the forearm on the punch's ease-out: frame 964 has no pose that meets
+    its goal clear of the ball (the SLSQP reference of bench/obstacles_ik.py finds none in
+    12 starts), so it and 963 are rolled back. Their filled offsets swung the arm 5 cm
+    beyond the goals' change; the stretch solved whole with its kept neighbours keeps every
+    step within the bound, every chain bone out of the ball and the kept frames on their goals."""
+    ct = punch_window(sk02, punch)
+    ball = Sphere(center=ends_m(sk02, punch)[930, sk02.bone("rradius")] + [0.05, 0.0, 0.0], radius=0.03,
+                  threshold=0.03)
+    cfg = SolverConfig()
+    sol = solve(sk02, punch, ct, cfg, [ball])
+    with monkeypatch.context() as m:
+        m.setattr(sys.modules["retarget.stability"], "SMOOTH_FRAMES", 0)
+        filled = check(sk02, punch, sol, ct, cfg, StabilityConfig(), [ball])
+    out = check(sk02, punch, sol, ct, cfg, StabilityConfig(), [ball])
+    assert out.fallback[964] and (out.fallback == filled.fallback).all()
+    assert independent_excess(sk02, punch, filled.motion, ct).max() > 0.03
+    assert independent_excess(sk02, punch, out.motion, ct).max() <= continuity.TOLERANCE_M
+    frames = ct[0].frames
+    pose = forward_kinematics(sk02, out.motion.root[frames], out.motion.angles[frames])
+    mpu = sk02.metres_per_unit
+    arm = [b for b in sk02.chain("rclavicle", "rhand") if sk02.length[b] > 0]
+    clear = bone_clearance(pose.start[:, arm] * mpu, pose.end[:, arm] * mpu, [ball]).clearance
+    assert clear.min() >= 0 and (out.min_clearance_m[frames] >= 0).all()
+    kept = out.status[frames] == "ok"
+    assert kept.sum() == len(frames) - out.fallback.sum()
+    p_in = ends_m(sk02, punch)[frames, sk02.bone("rhand")]
+    goal = p_in + ct[0].weights()[:, None] * (ct[0].target - p_in)
+    hand = pose.end[:, sk02.bone("rhand")] * mpu
+    assert np.linalg.norm(hand - goal, axis=1)[kept].max() <= cfg.epsilon
+
+
 def test_minimax_ramp_keeps_goals_limits_and_joint_jumps(sk02, punch, monkeypatch):
     """The ramp solve on its own: it lowers the ramp's largest excess below the bound
     with every goal within epsilon, every dof in the limits policy's range and no dof

@@ -54,6 +54,9 @@ GAIN_M = 1e-4
 #: [rad] the dofs may always jump this much beyond the input's change (a third of the
 #: check's default max_jump_deg, 30): the start's largest jump is often the one to trade
 JUMP_FLOOR_RAD = float(np.radians(10.0))
+#: [m] SLSQP keeps a bone clear of an obstacle by this much (its constraints hold to ~1e-9,
+#: and a bone 1 nm inside is inside for the check)
+CLEAR_MARGIN_M = 1e-6
 #: a ramp is polished only where every frame leaves its contacts at least this many
 #: degrees of freedom (a planted heel and toe leave a leg one: nothing to trade)
 MIN_FREEDOM = 1
@@ -97,9 +100,10 @@ def _fk_of(sk, motion, idx: np.ndarray, bones: np.ndarray, var: np.ndarray):
 class _Ramp:
     """One ramp's problem: its fixed data and the functions SLSQP reads (of x = (q.ravel(), t))."""
 
-    def __init__(self, clip, angles, p_in, allow, frames, members, start):
+    def __init__(self, clip, angles, p_in, allow, frames, members, start, free=None):
         sk, motion, contacts, config, _, act = clip
         T, K = motion.n_frames, len(frames)
+        free = np.zeros(K, bool) if free is None else np.asarray(free, bool)
         cid, rows = act.table(frames)
         cid = np.where(np.isin(cid, list(members)), cid, -1)  # the group's contacts only
         self.n_active = (cid >= 0).sum(axis=1)  # (K,) contacts on each frame
@@ -136,7 +140,8 @@ class _Ramp:
             bones = {b for c in cid[k].tolist() if c >= 0 for b in sk.chain(contacts[c].start, contacts[c].effector)}
             held = np.array([int(b) not in bones for b in self.vb], dtype=bool)
             self.lo[k, held] = self.hi[k, held] = self.q0[k, held]
-            self.freedom[k] = np.count_nonzero(~held) - 3 * self.n_active[k] if self.n_active[k] else MIN_FREEDOM
+            held_rows = 0 if free[k] else 3 * self.n_active[k]
+            self.freedom[k] = np.count_nonzero(~held) - held_rows if self.n_active[k] else MIN_FREEDOM
         # jump_v(s) = (offset on row s+1) - (offset on row s), offsets from the input: a
         # constant on the fixed rows, q - q_in on the variable rows; jumps @ x + jump0
         off = self.work[:, self.vb, self.va] - q_in
@@ -156,7 +161,8 @@ class _Ramp:
         slot = {int(b): i for i, b in enumerate(moved)}
         eq = [(k, slot[sk.bone(contacts[c].effector)],
                blended_goal(p_in[f, sk.bone(contacts[c].effector)], contacts[c].weights()[r], contacts[c].target[r]))
-              for k, f in enumerate(frames.tolist()) for c, r in zip(cid[k].tolist(), rows[k].tolist()) if c >= 0]
+              for k, f in enumerate(frames.tolist()) if not free[k]
+              for c, r in zip(cid[k].tolist(), rows[k].tolist()) if c >= 0]
         self.eq_k = np.array([k for k, _, _ in eq], dtype=np.int64)
         self.eq_m = np.array([m for _, m, _ in eq], dtype=np.int64)
         self.goal = np.array([g for _, _, g in eq]).reshape(-1, 3)
@@ -207,6 +213,8 @@ class _Ramp:
 
     def contact_error(self, x: np.ndarray) -> float:
         """[m] the largest distance of an effector from its goal at ``x``."""
+        if not len(self.eq_k):
+            return 0.0
         end = self.pose(x)[0]
         return float(np.linalg.norm(end[self.here[self.eq_k], self.eq_m] - self.goal, axis=1).max())
 
@@ -280,7 +288,7 @@ def groups(sk, contacts, members) -> list[set]:
 
 
 def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, frames: np.ndarray,
-                 members, start: np.ndarray | None = None) -> np.ndarray | None:
+                 members, start: np.ndarray | None = None, free: np.ndarray | None = None) -> np.ndarray | None:
     """Chain dofs of ``frames`` that minimise their largest excess step (see the module docstring).
 
     clip : the :class:`loop.Clip`; angles : (T, J, 3) [rad] the motion now (the frames'
@@ -288,14 +296,16 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     allow : (T-1,) [m] the goals' own change per transition; frames : (K,) consecutive,
     each with an active contact of ``members``, one of :func:`groups` (the dofs of its
     chains are solved; every other dof keeps its value in ``angles``); start : (K, J, 3)
-    [rad] the frames' angles to start from instead of ``angles[frames]`` (another group's result)
+    [rad] the frames' angles to start from instead of ``angles[frames]`` (another group's result);
+    free : (K,) bool, frames whose effectors are not held (rolled-back frames of the
+    stability check's fallback: no goal to keep, only the limits, jumps and obstacles)
     returns : (K, J, 3) [rad] the frames' angles, or None: the group's bone ends step no
         more than TOLERANCE_M beyond their goals, a frame leaves fewer than MIN_FREEDOM
         dofs free of its contacts, or the result lowers the largest excess by less than
         GAIN_M or misses a goal by more than epsilon
     """
     frames = np.asarray(frames)
-    rp = _Ramp(clip, angles, p_in, allow, frames, members, start)
+    rp = _Ramp(clip, angles, p_in, allow, frames, members, start, free)
     K, n = rp.K, rp.n
     if not n or rp.freedom.min() < MIN_FREEDOM:
         return None
@@ -304,12 +314,14 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     # the effectors are held where the start has them (within epsilon of their goals):
     # the start is feasible, and SLSQP spends no iterations closing the last of epsilon
     rp.hold = rp.pose(x0)[0][rp.here[rp.eq_k], rp.eq_m]
-    constraints = [{"type": "eq", "fun": rp.eq, "jac": rp.eq_jac},
-                   {"type": "ineq", "fun": rp.ineq, "jac": rp.ineq_jac},
+    constraints = [{"type": "ineq", "fun": rp.ineq, "jac": rp.ineq_jac},
                    {"type": "ineq", "fun": rp.jump, "jac": rp.jump_jac}]
+    if len(rp.eq_k):
+        constraints.append({"type": "eq", "fun": rp.eq, "jac": rp.eq_jac})
     clear0 = rp.clearance(x0)
     if clear0 is not None:  # a bone clear of the obstacles stays clear, one inside goes no deeper
-        rp.floor = np.minimum(clear0[0], 0.0)
+        allowed = np.minimum(clear0[0], 0.0)
+        rp.floor = np.minimum(clear0[0], CLEAR_MARGIN_M)
         constraints.append({"type": "ineq", "fun": rp.clear, "jac": rp.clear_jac})
     if first <= TOLERANCE_M:
         return None
@@ -340,7 +352,7 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     # SLSQP stops where it is when out of iterations (it is not monotone): judged here
     if (not np.isfinite(q).all() or rp.excess(x) > first - GAIN_M or rp.contact_error(x) > clip.config.epsilon
             or rp.largest_jump(x) > rp.cap + 1e-9
-            or (clear0 is not None and (rp.clearance(x)[0] < rp.floor).any())):
+            or (clear0 is not None and (rp.clearance(x)[0] < allowed).any())):
         return None
     out = np.array(rp.work[rp.here])
     out[:, rp.vb, rp.va] = q
