@@ -8,6 +8,16 @@ of solve + check. The solve without its warm-started passes (every frame from it
 pose) is the baseline, measured in the same run.
 
     python bench/continuity.py
+    python bench/continuity.py --sweep SEED N
+
+``--sweep`` runs N random cases instead (seeded: the same cases on every machine): a
+hand window of 20-90 frames on a random CMU clip, its target up to 30 cm off the hand's
+path (often out of reach), and in two cases of three a ball (radius 3 cm, threshold 3
+cm, "bone" or "seed" repulsion) within 5 cm of the forearm on a frame of the window.
+For each it prints the largest step beyond the goals, the kept and fallback frames,
+and whether the input's arm is inside the ball on the frames of that step (a contact
+that starts or ends there must move the arm out of the ball in one frame: the
+obstacle rule and the continuity bound cannot both hold).
 """
 
 from __future__ import annotations
@@ -28,6 +38,8 @@ from retarget.acclaim import read_amc, read_asf
 from retarget.contacts import blend_ramps
 from retarget.ik import ContactTargets, SolverConfig, continuity, solve
 from retarget.kinematics import forward_kinematics
+from retarget.obstacles import Sphere
+from retarget.obstacles.segments import bone_clearance
 from retarget.stability import StabilityConfig, check
 
 CMU = Path(os.environ.get("RETARGET_CMU", Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"))
@@ -80,7 +92,64 @@ def run(sk, motion, ct, rollback, passes=True):
     return out, ex, secs
 
 
+SWEEP_CLIPS = (("01.asf", "01_01.amc"), ("02.asf", "02_01.amc"), ("02.asf", "02_03.amc"), ("02.asf", "02_04.amc"),
+               ("02.asf", "02_05.amc"), ("02.asf", "02_06.amc"), ("03.asf", "03_01.amc"))
+
+
+def sweep(seed: int, n: int) -> int:
+    """Random hard cases (see the module docstring); prints one line each and a summary."""
+    rng = np.random.default_rng(seed)
+    loaded, over, inside = {}, 0, 0
+    print(f"{'#':>2s} {'clip':9s} {'hand':5s} {'window':9s} {'obstacle':8s} {'max added':>10s} {'kept':>7s} "
+          f"{'fallback':>8s} {'cpu s':>6s}")
+    for i in range(n):
+        asf, amc = SWEEP_CLIPS[rng.integers(len(SWEEP_CLIPS))]
+        if amc not in loaded:
+            sk = read_asf(CMU / asf)
+            loaded[amc] = (sk, read_amc(CMU / amc, sk))
+        sk, motion = loaded[amc]
+        side = "lr"[rng.integers(2)]
+        eff, start = side + "hand", side + "clavicle"
+        first = int(rng.integers(20, motion.n_frames - 120))
+        last = first + int(rng.integers(20, 90))
+        ct = window(sk, motion, eff, start, first, last, (first + last) // 2, rng.uniform(-0.3, 0.3, 3))
+        kind = int(rng.integers(3))
+        obstacles = []
+        pose = forward_kinematics(sk, motion.root, motion.angles)
+        if kind:
+            at = int(rng.integers(first - 5, last + 6))
+            centre = pose.end[at, sk.bone(side + "radius")] * sk.metres_per_unit + rng.uniform(-0.05, 0.05, 3)
+            obstacles = [Sphere(center=centre, radius=0.03, threshold=0.03, repulsion=("bone", "seed")[kind - 1])]
+        cfg = SolverConfig()
+        t0 = time.process_time()
+        sol = solve(sk, motion, ct, cfg, obstacles)
+        out = check(sk, motion, sol, ct, cfg, StabilityConfig(), obstacles)
+        secs = time.process_time() - t0
+        note = ""
+        excess = continuity.excess_steps(sk, motion, out.motion, ct)
+        if excess.max() > continuity.TOLERANCE_M:
+            over += 1
+            f = int(np.argmax(excess))
+            arm = [b for b in sk.chain(start, eff) if sk.length[b] > 0]
+            mpu = sk.metres_per_unit
+            if obstacles:
+                clear = bone_clearance(pose.start[f:f + 2, arm] * mpu, pose.end[f:f + 2, arm] * mpu,
+                                       obstacles).clearance.min(axis=1)
+                if (clear < 0).any():
+                    inside += 1
+                    note = f"  input arm inside the ball at {f}-{f + 1}"
+        kept = int((out.status[ct[0].frames] == "ok").sum())
+        print(f"{i:2d} {amc[:5]:9s} {eff:5s} {first:4d}-{last:<4d} {['none', 'bone', 'seed'][kind]:8s} "
+              f"{max(excess.max(), 0.0) * 1000:8.2f}mm {kept:3d}/{len(ct[0].frames):<3d} {int(out.fallback.sum()):8d} "
+              f"{secs:6.2f}{note}")
+    print(f"{n - over} of {n} cases within 1 cm of their goals' change; {over} beyond it "
+          f"({inside} with the input's arm inside the ball there)")
+    return 0
+
+
 def main() -> int:
+    if sys.argv[1:2] == ["--sweep"]:
+        return sweep(int(sys.argv[2]), int(sys.argv[3]))
     skeletons = {}
     print(f"{'case':52s} {'variant':28s} {'max added':>10s} {'>1 cm':>6s} {'fallback':>8s} {'cpu s':>7s}")
     for name, clip, eff, start, first, last, at, offset in CASES:

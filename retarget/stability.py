@@ -17,10 +17,11 @@ ROLLBACKS = ("continuous", "original", "previous")
 FALLBACK_ROUNDS = 12
 #: [m] a fallback may step this much more beyond its goals than the raw solution did
 RAW_SLACK_M = 0.002
-#: kept frames either side of a fallback stretch solved together with it (held on their goals)
-SMOOTH_REACH = 2
-#: fallback stretches with their neighbours longer than this are left as filled
+#: frames either side of a step beyond its goals solved with it; frames at most
+#: in one window; rounds at most (:func:`_smooth_steps`)
+SMOOTH_RADIUS = 5
 SMOOTH_FRAMES = 30
+SMOOTH_ROUNDS = 3
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,7 @@ class Checked:
     fallback : (T,) bool, rolled-back frames that got the continuous fallback pose
     max_added_step_m : [m] largest step of the final motion beyond what its goals ask
         (:func:`retarget.ik.continuity.max_added_step`)
+    max_added_step_frame : the frame f of that step (f -> f + 1), -1 when no step goes beyond
     contact_errors_m : [(K_c,) [m] per contact] the final motion's error on each of the
         contact's frames (``ik.contact_errors(...).per_contact``, measured with ``error_m``), or None
     """
@@ -70,6 +72,7 @@ class Checked:
     fallback: np.ndarray | None = None
     max_added_step_m: float = 0.0
     contact_errors_m: list | None = None
+    max_added_step_frame: int = -1
 
 
 def _fmt(x: float) -> str:
@@ -153,7 +156,8 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
                                      bounds, reasons, stability.max_jump_deg, clear_at, clip)
     else:
         out, ok = _snap(original, safe, static_ok, active, (vb, va), moved, max_jump, reasons, stability)
-        added = continuity.max_added_step(sk, original, original.with_changes(angles=out), contacts)
+        added = continuity.worst_step(continuity.excess_steps(sk, original, original.with_changes(angles=out),
+                                                              contacts))
     if out.flags.writeable and out.flags.owndata:
         out.flags.writeable = False  # the final motion takes it as it is (no copy)
     final = original.with_changes(angles=out)
@@ -170,7 +174,7 @@ def check(sk, original: Motion, solution, contacts, solver, stability: Stability
     return Checked(
         motion=final, status=status.astype(str), reason=reason.astype(str), error_m=err_final,
         iterations=iterations, min_clearance_m=clr_final, limit_violations=n_viol, fallback=fallback,
-        max_added_step_m=added, contact_errors_m=per_contact,
+        max_added_step_m=added[0], max_added_step_frame=added[1], contact_errors_m=per_contact,
     )
 
 
@@ -267,10 +271,11 @@ def _continuous(steps, safe, static_ok, active, dofs, moved, max_jump, bounds, r
     clear_at : (angles (T, J, 3), frames (K,)) -> (K,) clearance [m] of those frames, or
         None without obstacles: a stable frame is not dropped for the continuity rule
         where its fallback would penetrate
-    clip : the solve's :class:`ik.loop.Clip`: fallback stretches that still step too far
-        are then solved whole (:func:`_smooth_fallback`)
+    clip : the solve's :class:`ik.loop.Clip`: steps still beyond their goals are then
+        solved a few frames at a time (:func:`_smooth_steps`)
     returns : angles (T, J, 3) [rad], ok (T,) bool (False: rolled back to the fallback),
-        the largest step of the returned motion beyond its goals [m]
+        the largest step of the returned motion beyond its goals [m] and its frame
+        (:func:`continuity.worst_step`)
     """
     vb, va = dofs
     T = len(safe)
@@ -340,60 +345,69 @@ def _continuous(steps, safe, static_ok, active, dofs, moved, max_jump, bounds, r
         if len(fb) and T > 1 and (shares < 1.0).any():
             excess = steps.excess_with(fb, steps.ends(out, fb))
     if clip is not None and T > 1 and (excess > continuity.TOLERANCE_M).any():
-        out, moved_too = _smooth_fallback(clip, steps, out, ok, active, excess)
-        if len(moved_too):
-            changed = np.union1d(np.flatnonzero(active & ~ok), moved_too)
-            excess = steps.excess_with(changed, steps.ends(out, changed))
-    return out, ok, float(max(excess.max(), 0.0)) if len(excess) else 0.0
+        out, excess = _smooth_steps(clip, steps, out, ok, active, excess, max_jump)
+    return out, ok, continuity.worst_step(excess)
 
 
-def _smooth_fallback(clip, steps, out, ok, active, excess):
-    """Fallback stretches that still step beyond their goals, each solved whole with up to
-    SMOOTH_REACH kept frames either side (:func:`ik.ramps.minimax_ramp`): the largest
-    excess step over the stretch minimised with the fallback frames' effectors free (they
-    are rolled back: no goal to keep) and the kept frames' held where they are, within the
-    limits policy's range, no dof jumping further than the filled motion's largest jump
-    or 10 deg, no chain bone entering an obstacle it is clear of. Interpolated offsets
-    cannot go round an obstacle, and a stretch between two different arm poses can swing
-    a bone further than either; this finds the pose between them.
+def _smooth_steps(clip, steps, out, ok, active, excess, max_jump):
+    """Steps of the checked motion still beyond their goals, the frames around each solved
+    at once (:func:`ik.ramps.minimax_ramp`): the largest excess step over a window of the
+    active frames within SMOOTH_RADIUS of the step (windows that meet are one, up to
+    SMOOTH_FRAMES frames) is minimised with the fallback frames' effectors free (they are
+    rolled back: no goal to keep) and the kept frames' held where they are (within
+    epsilon of their goals), within the limits policy's range, no dof's offset from the
+    input changing by more than ``max_jump`` [rad] between two frames (or the motion's
+    largest change there, if larger), no chain bone entering an obstacle it is clear of.
+    Interpolated offsets cannot go round an obstacle, and between two different arm poses
+    they can swing a bone further than either; a ramp with frames the solver could not
+    finish is not the solve's to polish (its pass 4 takes converged frames only). Up to SMOOTH_ROUNDS rounds, each on the steps the last one left; a
+    window's result is used where it lowers its largest excess.
 
     out : (T, J, 3) [rad] the filled motion (changed in place); excess : (T-1,) [m] its
     steps beyond the goals
-    returns : out, (F,) the kept frames it moved (their goals still met within epsilon)
+    returns : out, the excess of the returned motion
     """
     from .ik import ramps
 
     T = len(out)
     fb = active & ~ok
-    kept = ok & active
-    act, contacts = clip.act, clip.contacts
-    runs = []
-    for f in np.flatnonzero(excess > continuity.TOLERANCE_M).tolist():
-        if not (fb[f] or fb[f + 1]):
-            continue
-        a = b = f if fb[f] else f + 1
-        while a > 0 and fb[a - 1]:
-            a -= 1
-        while b < T - 1 and fb[b + 1]:
-            b += 1
-        lo, hi = a, b
-        while a > max(lo - SMOOTH_REACH, 0) and kept[a - 1]:
-            a -= 1
-        while b < min(hi + SMOOTH_REACH, T - 1) and kept[b + 1]:
-            b += 1
-        if b - a + 1 <= SMOOTH_FRAMES and (not runs or runs[-1][-1] < a):
-            runs.append(np.arange(a, b + 1))
-    moved_too = []
-    for run in runs:
-        cid = act.table(run)[0]
-        start = None
-        for members in ramps.groups(clip.sk, contacts, set(cid[cid >= 0].tolist())):
-            solved = ramps.minimax_ramp(clip, out, steps.p_in, steps.allow, run, members, start, free=fb[run])
-            start = solved if solved is not None else start
-        if start is not None:
-            out[run] = start
-            moved_too.extend(run[kept[run]].tolist())
-    return out, np.array(sorted(moved_too), dtype=np.int64)
+    changed = np.flatnonzero(fb)
+    for rnd in range(SMOOTH_ROUNDS):
+        # a step a window could not bring within the bound gets a wider one
+        radius = min(SMOOTH_RADIUS << rnd, (SMOOTH_FRAMES - 2) // 2)
+        windows = []
+        for f in np.flatnonzero((excess > continuity.TOLERANCE_M) & (active[:-1] | active[1:])).tolist():
+            a, b = f, f + 1
+            a, b = (a, b) if active[a] and active[b] else (b, b) if active[b] else (a, a)
+            while a > max(f - radius, 0) and active[a - 1]:
+                a -= 1
+            while b < min(f + 1 + radius, T - 1) and active[b + 1]:
+                b += 1
+            if windows and windows[-1][1] + 1 >= a:  # windows that meet are one ...
+                if b - windows[-1][0] + 1 <= SMOOTH_FRAMES:
+                    windows[-1] = (windows[-1][0], b)
+                    continue
+                a = windows[-1][1] + 2  # ... or keep a frame between them (each holds it fixed)
+            if a <= b:
+                windows.append((a, b))
+        moved = []
+        for a, b in windows:
+            run = np.arange(a, b + 1)
+            cid = clip.act.table(run)[0]
+            start = None
+            for members in ramps.groups(clip.sk, clip.contacts, set(cid[cid >= 0].tolist())):
+                solved = ramps.minimax_ramp(clip, out, steps.p_in, steps.allow, run, members, start, free=fb[run],
+                                            jump_cap=max_jump)
+                start = solved if solved is not None else start
+            if start is not None:
+                out[run] = start
+                moved.extend(run.tolist())
+        if not windows:
+            break
+        if moved:
+            changed = np.union1d(changed, moved)
+            excess = steps.excess_with(changed, steps.ends(out, changed))
+    return out, excess
 
 
 #: bisection steps for the share of a fallback's offset that keeps a frame clear

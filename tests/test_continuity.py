@@ -289,7 +289,7 @@ def test_a_fallback_stretch_is_solved_whole_round_an_obstacle(sk02, punch, monke
     cfg = SolverConfig()
     sol = solve(sk02, punch, ct, cfg, [ball])
     with monkeypatch.context() as m:
-        m.setattr(sys.modules["retarget.stability"], "SMOOTH_FRAMES", 0)
+        m.setattr(sys.modules["retarget.stability"], "SMOOTH_ROUNDS", 0)
         filled = check(sk02, punch, sol, ct, cfg, StabilityConfig(), [ball])
     out = check(sk02, punch, sol, ct, cfg, StabilityConfig(), [ball])
     assert out.fallback[964] and (out.fallback == filled.fallback).all()
@@ -307,6 +307,33 @@ def test_a_fallback_stretch_is_solved_whole_round_an_obstacle(sk02, punch, monke
     goal = p_in + ct[0].weights()[:, None] * (ct[0].target - p_in)
     hand = pose.end[:, sk02.bone("rhand")] * mpu
     assert np.linalg.norm(hand - goal, axis=1)[kept].max() <= cfg.epsilon
+
+
+def test_a_fallback_across_an_out_of_reach_hold_returns_on_the_ramp(sk02, punch, monkeypatch):
+    """A left-hand target 40 cm off the punch's path, out of reach for most of 840-898:
+    filled offsets spread the arm's way back to the input over the whole fallback
+    stretch, ~3 cm a frame beyond goals that hold still; solved a few frames at a time
+    (the effectors of the fallback frames free) the arm stays out while the goal does and
+    comes back on the ease-out, within the bound, the kept frames on their goals."""
+    target = ends_m(sk02, punch)[869, sk02.bone("lhand")] + np.array([-0.13, -0.24, -0.30])
+    ct = [window("lhand", "lclavicle", punch.n_frames, 840, 898, target)]
+    cfg = SolverConfig()
+    sol = solve(sk02, punch, ct, cfg)
+    with monkeypatch.context() as m:
+        m.setattr(sys.modules["retarget.stability"], "SMOOTH_ROUNDS", 0)
+        filled = check(sk02, punch, sol, ct, cfg, StabilityConfig())
+    out = check(sk02, punch, sol, ct, cfg, StabilityConfig())
+    assert out.fallback.sum() >= 30 and (out.fallback == filled.fallback).all()
+    assert independent_excess(sk02, punch, filled.motion, ct).max() > 0.02
+    ex = independent_excess(sk02, punch, out.motion, ct)
+    assert ex.max() <= continuity.TOLERANCE_M
+    assert out.max_added_step_m == pytest.approx(max(ex.max(), 0.0), abs=1e-9)
+    frames = ct[0].frames
+    kept = out.status[frames] == "ok"
+    p = ends_m(sk02, out.motion)[frames, sk02.bone("lhand")]
+    p_in = ends_m(sk02, punch)[frames, sk02.bone("lhand")]
+    goal = p_in + ct[0].weights()[:, None] * (ct[0].target - p_in)
+    assert kept.sum() >= 20 and np.linalg.norm(p - goal, axis=1)[kept].max() <= cfg.epsilon
 
 
 def test_minimax_ramp_keeps_goals_limits_and_joint_jumps(sk02, punch, monkeypatch):
@@ -404,8 +431,9 @@ def test_a_foot_plant_steps_within_the_bound_on_a_real_clip(monkeypatch):
     knee of a nearly straight leg stepped ~1.2 cm beyond the goals' change; the steps
     solved again whole bring every transition within the 1 cm (an FK of its own here)."""
     written = _feet_pinned("03_01", "03.asf")
-    with monkeypatch.context() as m:
+    with monkeypatch.context() as m:  # neither the solve nor the check solves steps whole
         m.setattr(sys.modules["retarget.ik.passes"], "POLISH_STEPS", 0)
+        m.setattr(sys.modules["retarget.stability"], "SMOOTH_ROUNDS", 0)
         tg, rough = written()
     tg, res = written()
     assert independent_excess(tg.loaded.skeleton, tg.loaded.motion, rough.motion, list(tg.all_contacts)).max() > 0.011

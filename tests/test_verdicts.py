@@ -239,3 +239,36 @@ def test_progress_lines_show_review_clips_with_their_reason(capsys):
             assert "[1/3] a ok 10 frames 0.5 s\n" in err
             assert "[2/3] b review 12 frames 0.2 s: contact lhand met on 3 of 9 frames (6 rolled back, worst 0.2 m)" in err
             assert "[3/3] c failed: c.amc:3: bad [x]" in err
+
+
+def test_a_step_beyond_the_continuity_bound_needs_review():
+    base = {"contacts": [], "rolled_back": 0, "penetrating_frames": 0, "limit_violations": 0}
+    assert verdicts.verdict({**base, "max_added_step_m": 0.0099, "max_added_step_frame": 10})["status"] == "ok"
+    v = verdicts.verdict({**base, "max_added_step_m": 0.0269, "max_added_step_frame": 674})
+    assert v == {"status": "review", "warnings": [], "reason": "the motion steps 0.0269 m beyond what its goals ask "
+                                                               "from frame 674 to 675 (continuity: within 0.01 m)"}
+
+
+def test_the_reported_worst_step_is_where_an_independent_fk_finds_it(tmp_path, sk02):
+    """A hand window on the 02_05 punch with a ball that the input arm passes through: the
+    arm leaves the ball as the contact starts and steps more than 1 cm beyond its goals;
+    the report names the figure and the frame our own FK of the written file finds."""
+    from tests.test_continuity import independent_excess, window
+
+    d = tmp_path / "clips"
+    d.mkdir()
+    for f in ("02.asf", "02_05.amc"):
+        (d / f).symlink_to(cmu_path(f))
+    target = [1.0227, 1.1466, 0.196]
+    body = (contact((680, 735), target) + '[[obstacles]]\nname = "ball"\n'
+            'sphere = { center = [0.7623, 1.0516, 0.0976], radius = 0.03 }\nthreshold = 0.03\n')
+    res = run(job(tmp_path, body), "--out", tmp_path / "out", "--workers", 1)
+    assert res.exit_code == 0, res.output
+    s = json.loads((tmp_path / "out" / "02_05" / "report.json").read_text())["summary"]
+    src = read_amc(cmu_path("02_05.amc"), sk02)
+    written = read_amc(tmp_path / "out" / "02_05" / "02_05.amc", sk02)
+    ex = independent_excess(sk02, src, written, [window("lhand", "lclavicle", src.n_frames, 680, 735, target)])
+    assert ex.max() > 0.01 and s["status"] == "review"
+    assert s["max_added_step_m"] == pytest.approx(ex.max(), abs=1e-6)
+    f = int(np.argmax(ex))
+    assert s["max_added_step_frame"] == f and f"from frame {f} to {f + 1}" in s["reason"]

@@ -184,8 +184,17 @@ def max_added_step(sk: Skeleton, original: Motion, final: Motion, contacts: Sequ
                    p_in_m: np.ndarray | None = None, p_out_m: np.ndarray | None = None) -> float:
     """[m] the largest step of ``final`` beyond what its goals ask (0 when none exceeds
     them); ``p_in_m``, ``p_out_m`` as :func:`excess_steps`."""
-    ex = excess_steps(sk, original, final, contacts, p_in_m, p_out_m)
-    return float(max(ex.max(), 0.0)) if len(ex) else 0.0
+    return worst_step(excess_steps(sk, original, final, contacts, p_in_m, p_out_m))[0]
+
+
+def worst_step(excess: np.ndarray) -> tuple[float, int]:
+    """The largest of the steps ``excess`` ((T-1,) [m], :func:`excess_steps`) beyond the
+    goals [m] (0 when none exceeds them) and the frame f of its transition f -> f + 1 (-1
+    when none exceeds them)."""
+    if not len(excess) or excess.max() <= 0.0:
+        return 0.0, -1
+    f = int(np.argmax(excess))
+    return float(excess[f]), f
 
 
 def beyond(excess: np.ndarray) -> float:

@@ -54,9 +54,11 @@ GAIN_M = 1e-4
 #: [rad] the dofs may always jump this much beyond the input's change (a third of the
 #: check's default max_jump_deg, 30): the start's largest jump is often the one to trade
 JUMP_FLOOR_RAD = float(np.radians(10.0))
-#: [m] SLSQP keeps a bone clear of an obstacle by this much (its constraints hold to ~1e-9,
-#: and a bone 1 nm inside is inside for the check)
-CLEAR_MARGIN_M = 1e-6
+#: [m] and [rad] SLSQP's rows keep a bone this much clear of an obstacle and a dof this
+#: much within its jump cap: stopped at its iteration limit it can leave a constraint
+#: broken by a few 1e-6, and a bone 1 nm inside an obstacle is inside for the check
+CLEAR_MARGIN_M = 1e-5
+JUMP_MARGIN_RAD = 1e-5
 #: a ramp is polished only where every frame leaves its contacts at least this many
 #: degrees of freedom (a planted heel and toe leave a leg one: nothing to trade)
 MIN_FREEDOM = 1
@@ -100,7 +102,7 @@ def _fk_of(sk, motion, idx: np.ndarray, bones: np.ndarray, var: np.ndarray):
 class _Ramp:
     """One ramp's problem: its fixed data and the functions SLSQP reads (of x = (q.ravel(), t))."""
 
-    def __init__(self, clip, angles, p_in, allow, frames, members, start, free=None):
+    def __init__(self, clip, angles, p_in, allow, frames, members, start, free=None, jump_cap=None):
         sk, motion, contacts, config, _, act = clip
         T, K = motion.n_frames, len(frames)
         free = np.zeros(K, bool) if free is None else np.asarray(free, bool)
@@ -145,7 +147,8 @@ class _Ramp:
         # jump_v(s) = (offset on row s+1) - (offset on row s), offsets from the input: a
         # constant on the fixed rows, q - q_in on the variable rows; jumps @ x + jump0
         off = self.work[:, self.vb, self.va] - q_in
-        self.cap = max(float(np.abs(np.diff(off, axis=0)).max()) if len(off) > 1 else 0.0, JUMP_FLOOR_RAD)
+        self.cap = max(float(np.abs(np.diff(off, axis=0)).max()) if len(off) > 1 else 0.0,
+                       JUMP_FLOOR_RAD if jump_cap is None else jump_cap)
         off[self.here] = -q_in[self.here]
         self.jump0 = np.diff(off, axis=0).ravel()
         L, n = len(idx), self.n
@@ -267,7 +270,8 @@ class _Ramp:
 
     def jump(self, x):
         dj = self.jumps @ x + self.jump0
-        return np.concatenate([self.cap - dj, self.cap + dj])
+        cap = self.cap - JUMP_MARGIN_RAD
+        return np.concatenate([cap - dj, cap + dj])
 
     def jump_jac(self, x):
         return np.concatenate([-self.jumps, self.jumps])
@@ -288,7 +292,8 @@ def groups(sk, contacts, members) -> list[set]:
 
 
 def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, frames: np.ndarray,
-                 members, start: np.ndarray | None = None, free: np.ndarray | None = None) -> np.ndarray | None:
+                 members, start: np.ndarray | None = None, free: np.ndarray | None = None,
+                 jump_cap: float | None = None) -> np.ndarray | None:
     """Chain dofs of ``frames`` that minimise their largest excess step (see the module docstring).
 
     clip : the :class:`loop.Clip`; angles : (T, J, 3) [rad] the motion now (the frames'
@@ -298,14 +303,16 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     chains are solved; every other dof keeps its value in ``angles``); start : (K, J, 3)
     [rad] the frames' angles to start from instead of ``angles[frames]`` (another group's result);
     free : (K,) bool, frames whose effectors are not held (rolled-back frames of the
-    stability check's fallback: no goal to keep, only the limits, jumps and obstacles)
+    stability check's fallback: no goal to keep, only the limits, jumps and obstacles);
+    jump_cap : [rad] the jump cap instead of JUMP_FLOOR_RAD (the check's own max_jump_deg,
+    known there; the start's largest jump where that is larger)
     returns : (K, J, 3) [rad] the frames' angles, or None: the group's bone ends step no
         more than TOLERANCE_M beyond their goals, a frame leaves fewer than MIN_FREEDOM
         dofs free of its contacts, or the result lowers the largest excess by less than
         GAIN_M or misses a goal by more than epsilon
     """
     frames = np.asarray(frames)
-    rp = _Ramp(clip, angles, p_in, allow, frames, members, start, free)
+    rp = _Ramp(clip, angles, p_in, allow, frames, members, start, free, jump_cap)
     K, n = rp.K, rp.n
     if not n or rp.freedom.min() < MIN_FREEDOM:
         return None
@@ -346,7 +353,7 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     # a clip's result does not depend on where it runs (a worker, this process, Dask)
     with threadpool_limits(1):
         res = minimize(objective, x0, jac=objective_grad, bounds=bounds, method="SLSQP", constraints=constraints,
-                       options={"maxiter": MAX_ITERATIONS, "ftol": 1e-9})
+                       options={"maxiter": MAX_ITERATIONS if free is None else 60, "ftol": 1e-9})
     q = np.clip(res.x[:-1].reshape(K, n), rp.lo, rp.hi)
     x = np.concatenate([q.ravel(), [0.0]])
     # SLSQP stops where it is when out of iterations (it is not monotone): judged here

@@ -261,8 +261,9 @@ def check(solved: Solved, cfg: PipelineConfig) -> Result:
             # restored legs step differently: measure the continuity of what is written
             checked, snapped = replace(checked, motion=kept), True
             ends_out = ik.continuity.bone_ends_m(loaded.skeleton, kept)
-            checked = replace(checked, max_added_step_m=ik.continuity.max_added_step(
+            step, at = ik.continuity.worst_step(ik.continuity.excess_steps(
                 loaded.skeleton, loaded.motion, kept, list(tg.all_contacts), p_in_m=ends_in, p_out_m=ends_out))
+            checked = replace(checked, max_added_step_m=step, max_added_step_frame=at)
     # Per contact, on the motion that is written (after the snap above): one FK of it.
     per_contact = checked.contact_errors_m  # the check measured them on this motion, unless it changed since
     if snapped or per_contact is None:
@@ -349,6 +350,7 @@ def report(result: Result, seconds: float | None = None) -> dict:
         "penetrating_frames": int(np.count_nonzero(clear < 0)),
         "limit_violations": int(ck.limit_violations),
         "max_added_step_m": float(ck.max_added_step_m),
+        "max_added_step_frame": int(ck.max_added_step_frame),
         "fallback_frames": int(np.count_nonzero(ck.fallback)) if ck.fallback is not None else 0,
         "contacts": verdicts.contact_records(tg.all_contacts, result.contact_error_m, status, result.epsilon),
         "seconds": seconds,

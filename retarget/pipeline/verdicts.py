@@ -1,8 +1,9 @@
 """Clip verdicts (design section 4b): per-contact records and ``ok`` / ``review`` / ``failed``.
 
 A clip is ``ok`` when every contact is met on every frame it is active, no frame is
-rolled back or penetrates an obstacle, every figure is finite and nothing raised a
-warning; ``review`` when it was processed but something in it needs a person; ``failed``
+rolled back or penetrates an obstacle, no step of its motion goes more than
+``continuity.TOLERANCE_M`` (1 cm) beyond what its goals ask (design section 4), every
+figure is finite and nothing raised a warning; ``review`` when it was processed but something in it needs a person; ``failed``
 when it could not be processed, and also when any value of its motion or figures is not
 finite (:func:`require_finite`: such a result is never written). The verdict carries ``warnings`` (list of str) and a
 one-line ``reason`` ("" for ok clips) that the run's summary, progress lines and index
@@ -16,6 +17,7 @@ import math
 import numpy as np
 
 from ..errors import RetargetError
+from ..ik.continuity import TOLERANCE_M
 
 OK, REVIEW, FAILED = "ok", "review", "failed"
 STATUSES = (OK, REVIEW, FAILED)
@@ -145,6 +147,12 @@ def problems(summary: dict, finite: bool = True) -> list[str]:
         depth = summary.get("min_clearance_m")
         by = f" (by up to {_g(-depth)} m)" if isinstance(depth, (int, float)) and math.isfinite(depth) else ""
         out.append(f"{pen} frames penetrate an obstacle{by}")
+    step = summary.get("max_added_step_m") or 0.0
+    if step > TOLERANCE_M:
+        at = summary.get("max_added_step_frame", -1)
+        where = f" from frame {at} to {at + 1}" if isinstance(at, int) and at >= 0 else ""
+        out.append(f"the motion steps {_g(step)} m beyond what its goals ask{where} (continuity: within "
+                   f"{_g(TOLERANCE_M)} m)")
     if summary.get("limit_violations"):
         out.append(f"{summary['limit_violations']} dof values outside the range the limits policy allows")
     if not finite:
