@@ -205,17 +205,33 @@ def _layout_columns(plan: _Plan) -> tuple:
             np.array(base, np.float64))
 
 
-def _cells(motion: Motion, cols) -> np.ndarray:
-    """(T, C) the motion values behind each channel ([rad] for rotations, translations)."""
-    root, angles, translation = motion.root, motion.angles, motion.translation
-    kind, bone, axis, _ = cols
+_DEG_PER_RAD = 180.0 / np.pi
+
+
+def _layout_degrees(angles: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """(T, C) [deg] :func:`_exact_degrees` of the angles behind each channel, ``angles[t,
+    j, a]`` for column ``source = 3 j + a``, made a block of frames at a time: the output
+    is the only array the size of the values (a fresh one costs its page faults, ~5 us a
+    4 KiB page here, more than the arithmetic).
+
+    angles : (T, J, 3) [rad]; source : (C,) int
+    """
     T = angles.shape[0]
-    out = np.zeros((T, len(kind)))
-    r, p, t = kind == 0, kind == 1, kind == 2
-    out[:, r] = angles[:, bone[r], axis[r]]
-    out[:, p] = root[:, axis[p]]
-    if translation is not None:
-        out[:, t] = translation[:, bone[t], axis[t]]
+    flat = angles.reshape(T, -1)
+    out = np.empty((T, len(source)))
+    rows = max(1, (1 << 13) // max(len(source), 1))
+    miss, want = [], []
+    for t in range(0, T, rows):
+        rad = np.take(flat[t: t + rows], source, axis=1)
+        deg = out[t: t + rows]
+        # the guess, right for most values: the product np.rad2deg computes (bit for bit)
+        # at a fifth of its cost here
+        np.multiply(rad, _DEG_PER_RAD, out=deg)
+        m = np.flatnonzero(np.deg2rad(deg) != rad)
+        miss.append(m + t * len(source))
+        want.append(rad.reshape(-1)[m])
+    if miss:
+        numtext.search_preimage(np.deg2rad, out.reshape(-1), np.concatenate(miss), np.concatenate(want))
     return out
 
 
@@ -225,13 +241,18 @@ def _values(sk: Skeleton, motion: Motion, plan: _Plan, units: str) -> np.ndarray
     if plan.layout is not None:
         # C = I: the channels are the dofs themselves
         cols = _layout_columns(plan)
-        kind, _, axis, base = cols
-        out = _cells(motion, cols)
-        r, p, t = kind == 0, kind == 1, kind == 2
-        out[:, r] = _exact_degrees(out[:, r])
-        out[:, p] = np.asarray(sk.position)[axis[p]] + out[:, p]
-        out[:, t] = _exact_sum(np.broadcast_to(base[t], (T, int(t.sum()))).copy(), out[:, t])
-        return out * scale if scale != 1.0 else out
+        kind, bone, axis, base = cols
+        # (position columns get the degrees of angle 0 first, then their own values)
+        out = _layout_degrees(motion.angles, np.where(kind == 0, 3 * bone + axis, 0))
+        p, t = kind == 1, kind == 2
+        out[:, p] = np.asarray(sk.position)[axis[p]] + motion.root[:, axis[p]]
+        if t.any():
+            cells = (motion.translation[:, bone[t], axis[t]] if motion.translation is not None
+                     else np.zeros((T, int(t.sum()))))
+            out[:, t] = _exact_sum(np.broadcast_to(base[t], cells.shape).copy(), cells)
+        if scale != 1.0:
+            out *= scale
+        return out
     cols = []
     L = local_rotations(sk, motion.angles)  # (T, J, 3, 3); root: its world rotation
     Cm = np.asarray(sk.C)
@@ -387,7 +408,8 @@ def _changed_cells(motion: Motion, src: BvhSource, cols) -> np.ndarray:
 
 
 def _motion_cells(motion: Motion, cols, t: np.ndarray, col: np.ndarray) -> np.ndarray:
-    """(N,) the motion values behind the cells (frame ``t``, channel ``col``), as :func:`_cells`."""
+    """(N,) the motion values behind the cells (frame ``t``, channel ``col``): [rad] for
+    rotations, the root position or a joint's translation for positions."""
     kind, bone, axis, _ = cols
     k = kind[col]
     out = np.zeros(len(t))

@@ -19,6 +19,10 @@ work on bytes with numpy, a few dozen array operations per call whatever the cou
   ``0.0001`` / ``123.0`` layout; :func:`shortest_texts` / :func:`shortest_lines` the same
   texts back to back (with separators: whole frame lines). Decimals of at most 8 fraction
   and 15 digits in all (most values read from a file) take a short path of their own.
+  :func:`shortest_lines` writes every text as little-endian words that start where it
+  starts (decimals below 1e4 from tables of 4-digit groups) and stores the words at the
+  texts' offsets, each completed with the next text's first bytes so that overlapping
+  stores agree: no byte-level gather.
 - :func:`gather_ranges` concatenates byte ranges of a buffer, the glue both use to
   build whole files without Python strings per value; :func:`splice` replaces some
   token ranges of a text (the writers' changed values) through it.
@@ -73,23 +77,30 @@ def preimage(forward, target: np.ndarray, guess: np.ndarray, ulps: int = 4, args
     B = 1 << 13  # the check a block at a time: no temporary the size of the values
     miss = np.concatenate([np.flatnonzero(forward(flat[i: i + B], *(a[i: i + B] for a in args)) != want[i: i + B]) + i
                            for i in range(0, len(flat), B)] or [np.zeros(0, np.int64)])
-    if not miss.size:
-        return c
-    # only the misses are searched (a few percent of the values): forward is elementwise
-    want = want[miss]
-    args = tuple(a[miss] for a in args)
+    if miss.size:  # only the misses are searched (a few percent of the values): forward is elementwise
+        search_preimage(forward, flat, miss, want[miss], ulps, tuple(a[miss] for a in args))
+    return c
+
+
+def search_preimage(forward, flat: np.ndarray, miss: np.ndarray, want: np.ndarray, ulps: int = 4,
+                    args: tuple = ()) -> None:
+    """The search of :func:`preimage` for the values whose guess missed, in place: the
+    first of ``guess`` + 1, 2, .., ``ulps`` steps, then - 1, 2, .. with
+    ``forward(c, *args) == want`` replaces the guess (none: it stays).
+
+    flat : (M,) float64 guesses; miss : (n,) indices into it; want, each of ``args`` : (n,)
+    """
     for direction in (np.inf, -np.inf):
         cand = flat[miss]
         for _ in range(ulps):
             if not miss.size:
-                return c
+                return
             cand = np.nextafter(cand, direction)
             hit = forward(cand, *args) == want
             flat[miss[hit]] = cand[hit]
             keep = ~hit
             miss, want, cand = miss[keep], want[keep], cand[keep]
             args = tuple(a[keep] for a in args)
-    return c
 
 
 def padded(data: bytes) -> np.ndarray:
@@ -989,18 +1000,250 @@ def _text_blocks(x: np.ndarray, sep, sep_len) -> tuple[list, list]:
 
 def shortest_lines(values: np.ndarray, newline: str = "\n", head: bytes = b"") -> bytes:
     """``head``, then lines of ``repr`` texts: row t of ``values`` as its C numbers one
-    space apart, then ``newline`` ("\\n" or "\\r\\n"), for the T rows (joined once).
+    space apart, then ``newline`` ("\\n" or "\\r\\n"), for the T rows.
 
+    Every value's text and separator become little-endian words that start where the text
+    starts (:func:`_small_words` for decimals of at most 8 fraction digits below 1e4,
+    most of a capture; :func:`_general_words` for the others, all of them beforehand),
+    and the words are written at their texts' offsets, a block at a time
+    (:func:`_block_text`): no index array the size of the output, no per-byte gather.
     values : (T, C) float64, finite, C >= 1
     """
     T, C = values.shape
     nl = newline.encode("ascii")
-    last = np.tile(np.arange(C) == C - 1, T)  # the line's last value: the newline after it
-    sep = np.empty((T * C, 2), np.uint8)
-    sep[:, 0] = np.where(last, nl[0], 32)
-    sep[:, 1] = nl[-1]
-    texts, _ = _text_blocks(values, sep, np.where(last, len(nl), 1))
-    return b"".join([head] + [memoryview(t) for t in texts])
+    if not 1 <= len(nl) <= 2:
+        raise ValueError(f"newline must be 1 or 2 bytes (\\n, \\r\\n), got {newline!r}")
+    x = np.ascontiguousarray(values, np.float64).reshape(-1)
+    N = len(x)
+    if N == 0:
+        return bytes(head)
+    lines = max(1, _LINE_BLOCK // C)
+    B = lines * C  # whole lines a block: the same separator pattern in every block
+    last = np.tile(np.arange(C) == C - 1, lines)  # the line's last value: the newline after it
+    sep_word = np.where(last, U64(int.from_bytes(nl, "little")), U64(32))
+    sep_len = np.where(last, len(nl), 1)
+    # the values the small writer cannot take, all at once (a call's cost would be paid per block)
+    small = np.concatenate([_is_small(x[i: i + B]) for i in range(0, N, B)])
+    other = np.flatnonzero(~small)
+    g_words, g_len = _general_words(x[other], sep_word[other % B], sep_len[other % B])
+    tables = _small_tables(nl)
+    sep_key = np.where(last, 10000, 0)  # which tail table: the space's or the newline's
+    texts = [head]
+    a = 0
+    for i in range(0, N, B):
+        n = min(B, N - i)
+        b = int(np.searchsorted(other, i + n))
+        mine = other[a:b] - i  # the block's other values
+        first, second, length = _small_words(x[i: i + n], sep_key[:n], mine, tables)
+        first[mine], second[mine], length[mine] = g_words[0, a:b], g_words[1, a:b], g_len[a:b]
+        wide = [(mine[j], g_words[2 + k, a:b][j]) for k, j in enumerate(
+            (np.flatnonzero(g_len[a:b] > 16), np.flatnonzero(g_len[a:b] > 24)))]
+        texts.append(memoryview(_block_text(first, second, length, wide)))
+        a = b
+    return b"".join(texts)
+
+
+_LINE_BLOCK = 8192
+_ALL = U64(2**64 - 1)
+
+
+def _is_small(x: np.ndarray) -> np.ndarray:
+    """Which values :func:`_small_words` writes: decimals of at most 8 fraction digits in
+    [1e-4, 1e4), or 0 (see :func:`_short_reprs` for why rint(|x| * 1e8) is then their
+    shortest text)."""
+    a = np.abs(x)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok = np.rint(a * 1e8) / 1e8 == a
+    ok &= a < 1e4
+    ok &= (a >= 1e-4) | (a == 0)
+    return ok
+
+
+@functools.lru_cache(maxsize=4)
+def _small_tables(nl: bytes) -> tuple:
+    """Tables of :func:`_small_words` over the 10,000 groups of 4 decimal digits k.
+
+    - ``head[k]``: bytes 0-5 of a row, ``-`` then the integer part k's 4 digits with its
+      leading zeros as ``-`` (0 as ``---0``) then ``.``; ``first[k]``: the column of its
+      first digit (1-4), as uint64 (shift counts).
+    - ``tail[s * 10000 + k]`` for s = 0 (a space follows) and 1 (the newline ``nl``): the
+      digits of a last fraction group k without its trailing zeros (at least one: ``0``),
+      then the separator; ``tail[20000 + k]``: all 4 digits (a group with more after it).
+      ``tail_len``: their lengths. ``rest`` / ``rest_len``: ``tail`` for a second group,
+      where k = 0 means no second group (the empty text).
+    """
+    k = np.arange(10000)
+    digits = [(k // 1000) % 10, (k // 100) % 10, (k // 10) % 10, k % 10]
+    n_int = np.maximum(np.floor(np.log10(np.maximum(k, 1))).astype(np.int64) + 1, 1)
+    head = np.full(10000, U64(45) | (U64(46) << U64(40)))
+    for lane in range(4):
+        byte = np.where(lane >= 4 - n_int, 48 + digits[lane], 45).astype(np.uint64)
+        head |= byte << U64(8 * (lane + 1))
+    first = (5 - n_int).astype(np.uint64)
+    tails, tail_lens = [], []
+    for sep in (b" ", nl):
+        texts = [((b"%04d" % v).rstrip(b"0") or b"0") + sep for v in range(10000)]
+        tails.append(np.array([int.from_bytes(t, "little") for t in texts], np.uint64))
+        tail_lens.append(np.array([len(t) for t in texts], np.int64))
+    full = sum((48 + d).astype(np.uint64) << U64(8 * lane) for lane, d in enumerate(digits))
+    tail = np.concatenate(tails + [full])
+    tail_len = np.concatenate(tail_lens + [np.full(10000, 4, np.int64)])
+    rest, rest_len = np.concatenate(tails), np.concatenate(tail_lens)
+    rest[[0, 10000]], rest_len[[0, 10000]] = 0, 0
+    return head, first, tail, tail_len, rest, rest_len
+
+
+def _small_words(x: np.ndarray, sep_key: np.ndarray, skip: np.ndarray, tables: tuple) -> tuple:
+    """The texts of decimals of at most 8 fraction digits in [1e-4, 1e4) or 0 and their
+    separators, as words that start where the text starts.
+
+    A value is ``w.f1f0`` in 4-digit groups. Its 16-byte row: bytes 0-5 ``head[w]`` (the
+    integer part behind '-'s, then '.'), from byte 6 ``tail[...]`` (f1 and the separator
+    when f0 = 0, else f1's 4 digits) and from byte 10 ``rest[f0]``; the text starts at
+    ``first[w]`` (a column before that for a '-'), and the row's bytes after it are 0.
+    When no value of the call has more than 4 fraction digits (most captures), f0 is
+    never looked at. (Table gathers with ``out=`` cost half of those without, here.)
+    x : (n,) float64; sep_key : (n,) int, 0 (a space follows) or 10000 (the newline);
+    skip : indices of values that are not such decimals (their words are garbage)
+    returns : first words, second words (n,) uint64 and text lengths (n,) int64
+    """
+    head, first_of, tail, tail_len, rest, rest_len = tables
+    n = len(x)
+    a = np.abs(x)
+    a[skip] = 0.0  # (so that garbage cannot send the call the long way)
+    whole = np.floor(a)
+    f = a - whole  # (exact)
+    f *= 1e8
+    # the 8 fraction digits, rint(a * 1e8) - whole * 1e8 (see _short_reprs): |x| < 1e4 is
+    # within 1.2e-12 of its decimal, so f is within 1.2e-4 of the digits before rint
+    np.rint(f, out=f)
+    w = whole.astype(np.intp)
+    q = f / 1e4  # (exact where f is a multiple of 1e4)
+    g1 = np.floor(q)
+    lo, hi, length, start = (np.empty(n, np.uint64), np.empty(n, np.uint64), np.empty(n, np.int64),
+                             np.empty(n, np.uint64))
+    if np.array_equal(g1, q):  # at most 4 fraction digits: one group
+        key = g1.astype(np.intp)
+        key += sep_key
+        tail.take(key, mode="clip", out=lo)
+        tail_len.take(key, mode="clip", out=length)
+        np.right_shift(lo, U64(16), out=hi)
+    else:
+        f -= g1 * 1e4  # f0, the last 4 digits (exact)
+        f0 = f.astype(np.intp)
+        key = g1.astype(np.intp)
+        # f1 with the separator (sep_key) when f0 = 0, else its 4 digits (20000)
+        key += sep_key + (f0 != 0) * (20000 - sep_key)
+        f0 += sep_key
+        tail.take(key, mode="clip", out=lo)
+        tail_len.take(key, mode="clip", out=length)
+        length += rest_len.take(f0, mode="clip")
+        np.right_shift(lo, U64(16), out=hi)
+        hi |= rest.take(f0, mode="clip") << U64(16)
+    lo <<= U64(48)
+    lo |= head.take(w, mode="clip")
+    first_of.take(w, mode="clip", out=start)
+    start -= x.view(U64) >> U64(63)  # a '-' one column before
+    length += 6
+    length -= start.view(np.int64)
+    # the row's bytes from the text's first on: a right shift of the 16-byte row
+    start <<= U64(3)
+    first = lo >> start
+    hi_part = hi << (U64(64) - start)  # (shifts by 64 give 0)
+    first |= hi_part
+    np.right_shift(hi, start, out=hi)
+    return first, hi, length
+
+
+def _keep(n: np.ndarray) -> np.ndarray:
+    """Masks of the first n bytes of a word (n <= 0: none, n >= 8: all); n : int64 array."""
+    return ~(_ALL << (np.maximum(n, 0).view(U64) << U64(3)))  # (shifts by 64 or more give 0)
+
+
+def _or_item(words: np.ndarray, item: np.ndarray, at: np.ndarray) -> None:
+    """OR texts of at most 8 bytes (``item``, little-endian, 0 after the text) into rows
+    of words at byte offsets ``at``, in place.
+
+    Word k holds bytes 8k..8k+7: the item lands in it shifted left by at - 8k bytes, or
+    (starting in an earlier word) right by 8k - at. The shift counts wrap as uint64, and
+    numpy shifts by 64 or more give 0, so each term vanishes where it does not apply.
+    words : (K, n) uint64; item : (n,) uint64; at : (n,) int64 >= 0
+    """
+    if not len(at):
+        return
+    for k in range(int(at.min()) // 8, min(len(words), int(at.max()) // 8 + 2)):  # (the words it can reach)
+        s = (at - 8 * k).view(U64) << U64(3)
+        words[k] |= item << s
+        words[k] |= item >> (U64(0) - s)
+
+
+def _general_words(x: np.ndarray, sep_word: np.ndarray, sep_len: np.ndarray) -> tuple:
+    """``repr`` of any finite float64 and its separator as words that start where the
+    text starts: the texts of :func:`_shortest_block` (a mantissa range and an exponent
+    range), cut into words and the exponent and separator put after the mantissa.
+
+    x : (n,) float64; sep_word : (n,) uint64, the separator's bytes; sep_len : (n,) int
+    returns : words (4, n) uint64 (bytes 0-7, 8-15, ..), 0 after the text and separator;
+        lengths (n,) int64
+    """
+    words = np.zeros((4, len(x)), np.uint64)
+    length = np.zeros(len(x), np.int64)
+    for i in range(0, len(x), _BLOCK):  # cache-sized work
+        p = _shortest_block(x[i: i + _BLOCK])
+        pool = np.concatenate([p.pool, np.zeros(32, np.uint8)])  # (words read past a text's end)
+        pw = _words(pool)
+        n0, n1 = p.length[:, 0], p.length[:, 1]
+        w = words[:, i: i + _BLOCK]
+        for k in range(4):  # the mantissa (at most 24 bytes)
+            w[k] = pw[p.start[:, 0] + 8 * k] & _keep(n0 - 8 * k)
+        si = np.flatnonzero(n1)
+        if si.size:  # the exponent ("e-05"), after the mantissa
+            part = w[:, si]
+            _or_item(part, pw[p.start[si, 1]] & _keep(n1[si]), n0[si])
+            w[:, si] = part
+        _or_item(w, sep_word[i: i + _BLOCK], n0 + n1)
+        length[i: i + _BLOCK] = n0 + n1 + sep_len[i: i + _BLOCK]
+    return words, length
+
+
+def _block_writes(first: np.ndarray, second: np.ndarray, length: np.ndarray, wide: list) -> tuple:
+    """Where to write texts given as words (each starting where its text starts, 0 after
+    it) so that they end up back to back: the total length and a list of (byte offsets,
+    words) to write in list order; the words within one item can be written in any order.
+
+    A text's words after its first cover it to its end and overlap only the next text's
+    first 8 bytes (it is at least 4 bytes long, as a repr and its separator are), and not
+    each other: they come first. The first words, last, overlap each other. Each is
+    completed with the next text's first bytes (>= 4 of them are right in that word as it
+    stands, all that is needed), so that overlapping first words hold the same bytes, and
+    they overwrite the other words' 0s after their texts; the last text's are past the end.
+    first, second : (n,) uint64, each text's bytes 0-7 and 8-15 (``first`` is completed in
+    place); length : (n,) int64 >= 4; wide : [(indices, words)] of words 2 and 3 of the
+    texts longer than 16 and 24 bytes
+    """
+    n = len(first)
+    pos = np.empty(n, np.int64)
+    pos[0] = 0
+    np.cumsum(length[:-1], out=pos[1:])
+    two = np.flatnonzero(length > 8)
+    writes = [(pos[two] + 8, second[two])] + [(pos[i] + 16 + 8 * k, words) for k, (i, words) in enumerate(wide)]
+    after = np.empty(n, np.uint64)
+    after[:-1] = first[1:]
+    after[-1] = 0
+    after <<= length.view(U64) << U64(3)
+    first |= after
+    writes.append((pos, first))
+    return int(pos[-1] + length[-1]), writes
+
+
+def _block_text(first: np.ndarray, second: np.ndarray, length: np.ndarray, wide: list) -> np.ndarray:
+    """The texts of :func:`_block_writes` back to back: (sum(length),) uint8."""
+    total, writes = _block_writes(first, second, length, wide)
+    buf = np.empty(total + 32, np.uint8)  # (the last words' 0s land in the 32 bytes after)
+    ow = _words(buf)
+    for at, words in writes:
+        ow[at] = words
+    return buf[:total]
 
 
 _WRITE_BLOCK = 8000  # (a block's arrays of 16 bytes a value stay under glibc's 128 KiB mmap threshold)

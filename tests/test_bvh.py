@@ -127,6 +127,29 @@ def test_numbers_keep_float64_digits(sk02, walk_part):
     np.testing.assert_array_equal(np.array(row, float), values[0])
 
 
+def test_layout_degrees_are_the_exact_preimages(rng):
+    # the fresh-text writer's degrees, made a block of frames at a time with their own
+    # guess: the same values as numtext.preimage of np.deg2rad gives from np.rad2deg, and
+    # each reads back (deg2rad) as the radians where such a float64 exists
+    from retarget import numtext
+    from retarget.bvh import _layout_degrees
+
+    angles = np.deg2rad(np.round(rng.normal(size=(700, 9, 3)) * 60, 4))
+    angles[::3] = rng.normal(size=angles[::3].shape) * 3  # any radians: many guesses miss
+    angles[5, 2] = [0.0, -0.0, 1e-300]
+    source = rng.permutation(27)[:20]
+    got = _layout_degrees(angles, source)
+    rad = angles.reshape(700, -1)[:, source]
+    want = numtext.preimage(np.deg2rad, rad, np.rad2deg(rad))
+    np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+    guess_missed = np.deg2rad(np.rad2deg(rad)) != rad
+    missed = np.deg2rad(got) != rad
+    assert guess_missed.sum() > 1000 and missed.sum() < 0.8 * guess_missed.sum()  # (the search found many)
+    cmu = np.ones(700, bool)
+    cmu[::3] = False
+    assert not missed[cmu].any()  # a file's degrees always have one
+
+
 def test_bvhio_does_its_own_fk(tmp_path, sk02, walk_part):
     import bvhio  # test extra: an independent BVH reader with its own FK
     path = tmp_path / "walk_m.bvh"

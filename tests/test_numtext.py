@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 
 from retarget import numtext
 
+U64 = np.uint64
+
 PLAIN = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
@@ -191,3 +193,67 @@ def test_shortest_lines_are_repr(newline, rng):
     y = rng.normal(size=(500, 40)) * 50  # blocks of 17-digit values only: the general writer alone
     y[3, 5] = 0.25
     assert numtext.shortest_lines(y, newline).decode() == "".join(" ".join(map(repr, r)) + newline for r in y.tolist())
+
+
+def _lines_repr(x: np.ndarray, newline: str) -> str:
+    return "".join(" ".join(map(repr, row)) + newline for row in x.tolist())
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n"])
+def test_shortest_lines_of_every_small_decimal_group(newline, rng):
+    # the small writer's tables: every integer part 0..9999 and every group of 4 fraction
+    # digits, in blocks of at most 4 fraction digits (one group) and of 5-8 (two groups),
+    # with both signs, the range's edges and a few values of every other kind between them
+    k = np.arange(10_000)
+    four = np.stack([k + rng.integers(0, 10_000, k.size) / 1e4, rng.integers(0, 10_000, k.size) + k / 1e4,
+                     -(k / 1e4), k.astype(float)], axis=1)
+    eight = np.stack([k + rng.integers(0, 10**8, k.size) / 1e8, -(k / 1e8 + rng.integers(0, 9999, k.size)),
+                      np.round(rng.normal(size=k.size) * 100, 6), k / 1e8 + 1.0], axis=1)
+    edges = np.array([0.0, -0.0, 1e-4, -1e-4, 9.999999999999999e-05, 0.00010001, 9999.9999, -9999.99999999,
+                      1e4, 9999.999999999998, 1e-8, 1e-5, 0.5, 1234.5678, 0.1 + 0.2, 1 / 3, 2.0**-20, 1e300,
+                      -5e-324, 1e16, 123456789012345.6, 1.0000000000000002])
+    for x in (four, eight):
+        x = x.reshape(-1, 40).copy()
+        x[5, :] = rng.normal(size=40) * 50  # a line of 17-digit values
+        x[7, : len(edges)] = edges
+        x[9, : len(edges)] = np.nextafter(edges, np.inf)
+        assert numtext.shortest_lines(x, newline).decode() == _lines_repr(x, newline)
+    one = np.array([[1.5], [-0.0], [1e-5], [2.0**70]])  # one value a line: every value is a line's last
+    assert numtext.shortest_lines(one, newline, b"HEAD\n").decode() == "HEAD\n" + _lines_repr(one, newline)
+    assert numtext.shortest_lines(np.zeros((0, 3)), newline, b"HEAD\n") == b"HEAD\n"  # no frames
+    with pytest.raises(ValueError, match="newline must be 1 or 2 bytes"):
+        numtext.shortest_lines(one, newline * 2 + " ")
+
+
+def test_written_words_hold_the_same_bytes_whatever_the_order(rng):
+    # the words of a block, written one by one in a random order within each group of
+    # _block_writes (numpy promises no order for its own scatter), give the texts back to back
+    for _ in range(20):
+        n = int(rng.integers(1, 60))
+        length = rng.integers(4, 27, n)
+        length[rng.random(n) < 0.5] = 4  # many of the shortest texts, whose first words overlap most
+        texts = [bytes(rng.integers(33, 127, m).astype(np.uint8)) for m in length.tolist()]
+        rows = np.zeros((n, 4), np.uint64)
+        for i, t in enumerate(texts):
+            rows[i] = np.frombuffer(t.ljust(32, b"\0"), "<u8")
+        wide = [(np.flatnonzero(length > 16 + 8 * k), rows[length > 16 + 8 * k, 2 + k]) for k in range(2)]
+        total, writes = numtext._block_writes(rows[:, 0].copy(), rows[:, 1].copy(), length.astype(np.int64), wide)
+        out = np.zeros(total + 32, np.uint8)
+        for at, words in writes:
+            for j in rng.permutation(len(at)).tolist():
+                out[at[j]: at[j] + 8] = np.frombuffer(words[j].tobytes(), np.uint8)
+        assert total == sum(map(len, texts))
+        assert out[:total].tobytes() == b"".join(texts)
+
+
+def test_general_words_are_repr_with_the_separator(rng):
+    # every layout of the general writer: 17 digits, exponents of 2 and 3 digits, whole
+    # numbers ("1250.0"), "0.000123", subnormals (Python's repr), huge and tiny
+    x = np.concatenate([rng.normal(size=3000) * 10.0 ** rng.integers(-320, 300, 3000), rng.normal(size=500) * 50,
+                        [1250.0, 1e16, 1e22, 9007199254740993.0, 1.2345e-5, 5e-324, -2.2250738585072014e-308,
+                         1.7976931348623157e308, 0.000123, 123456789012345.67, 0.0]])
+    sep = np.where(np.arange(len(x)) % 3 == 0, U64(0x0A0D), U64(32))
+    sep_len = np.where(np.arange(len(x)) % 3 == 0, 2, 1)
+    words, length = numtext._general_words(x, sep, sep_len)
+    texts = [w.tobytes()[:n] for w, n in zip(words.T, length.tolist())]
+    assert texts == [(repr(v) + ("\r\n" if i % 3 == 0 else " ")).encode() for i, v in enumerate(x.tolist())]
