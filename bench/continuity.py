@@ -15,9 +15,9 @@ hand window of 20-90 frames on a random CMU clip, its target up to 30 cm off the
 path (often out of reach), and in two cases of three a ball (radius 3 cm, threshold 3
 cm, "bone" or "seed" repulsion) within 5 cm of the forearm on a frame of the window.
 For each it prints the largest step beyond the goals, the kept and fallback frames,
-and whether the input's arm is inside the ball on the frames of that step (a contact
-that starts or ends there must move the arm out of the ball in one frame: the
-obstacle rule and the continuity bound cannot both hold).
+and whether that step is where the contact starts or ends with the input's arm inside
+the ball (the first active frame must have the arm out of the ball, the free frame
+beside it is the input: the obstacle rule and the continuity bound cannot both hold).
 """
 
 from __future__ import annotations
@@ -135,15 +135,16 @@ def sweep(seed: int, n: int) -> int:
             if obstacles:
                 clear = bone_clearance(pose.start[f:f + 2, arm] * mpu, pose.end[f:f + 2, arm] * mpu,
                                        obstacles).clearance.min(axis=1)
-                if (clear < 0).any():
+                free = out.status[f:f + 2] == "free"
+                if free.any() and not free.all() and (clear[~free] < 0).all():
                     inside += 1
-                    note = f"  input arm inside the ball at {f}-{f + 1}"
+                    note = f"  {'starts' if free[0] else 'ends'} with the input arm inside the ball"
         kept = int((out.status[ct[0].frames] == "ok").sum())
         print(f"{i:2d} {amc[:5]:9s} {eff:5s} {first:4d}-{last:<4d} {['none', 'bone', 'seed'][kind]:8s} "
               f"{max(excess.max(), 0.0) * 1000:8.2f}mm {kept:3d}/{len(ct[0].frames):<3d} {int(out.fallback.sum()):8d} "
               f"{secs:6.2f}{note}")
-    print(f"{n - over} of {n} cases within 1 cm of their goals' change; {over} beyond it "
-          f"({inside} with the input's arm inside the ball there)")
+    print(f"{n - over} of {n} cases within 1 cm of their goals' change; {over} beyond it, {inside} of them "
+          "where the contact starts or ends with the input's arm inside the ball")
     return 0
 
 

@@ -22,6 +22,8 @@ RAW_SLACK_M = 0.002
 SMOOTH_RADIUS = 5
 SMOOTH_FRAMES = 30
 SMOOTH_ROUNDS = 3
+#: windows solved per round at most, the worst steps first (SciPy's SLSQP takes ~0.1-1 s a window)
+SMOOTH_WINDOWS = 24
 
 
 @dataclass(frozen=True)
@@ -360,23 +362,34 @@ def _smooth_steps(clip, steps, out, ok, active, excess, max_jump):
     largest change there, if larger), no chain bone entering an obstacle it is clear of.
     Interpolated offsets cannot go round an obstacle, and between two different arm poses
     they can swing a bone further than either; a ramp with frames the solver could not
-    finish is not the solve's to polish (its pass 4 takes converged frames only). Up to SMOOTH_ROUNDS rounds, each on the steps the last one left; a
-    window's result is used where it lowers its largest excess.
+    finish is not the solve's to polish (its pass 4 takes converged frames only). Only
+    steps next to a fallback frame, on a blend ramp or in a steady stretch are taken
+    (between independent targets a step is the goals' own), at most SMOOTH_WINDOWS a
+    round, the worst first.
+    Up to SMOOTH_ROUNDS rounds, each on the steps the last one left; a window's result
+    is used where it lowers its largest excess.
 
     out : (T, J, 3) [rad] the filled motion (changed in place); excess : (T-1,) [m] its
     steps beyond the goals
     returns : out, the excess of the returned motion
     """
     from .ik import ramps
+    from .ik.passes import similar_neighbours, steady_stretches, weight_change
 
     T = len(out)
     fb = active & ~ok
     changed = np.flatnonzero(fb)
+    steady = steady_stretches(similar_neighbours(clip.sk, clip.contacts, clip.act, steps.p_in))
     for rnd in range(SMOOTH_ROUNDS):
         # a step a window could not bring within the bound gets a wider one
         radius = min(SMOOTH_RADIUS << rnd, (SMOOTH_FRAMES - 2) // 2)
+        bad = np.flatnonzero((excess > continuity.TOLERANCE_M) & (active[:-1] | active[1:]))
+        # next to a fallback frame, on a blend ramp or in a steady stretch: between
+        # independent targets a step is the goals' own (as in the solve's pass 4)
+        bad = bad[fb[bad] | fb[bad + 1] | steady[bad] | (weight_change(clip.contacts, clip.act, bad)[0] >= 0)]
+        bad = np.sort(bad[np.argsort(-excess[bad], kind="stable")[:SMOOTH_WINDOWS]])  # the worst
         windows = []
-        for f in np.flatnonzero((excess > continuity.TOLERANCE_M) & (active[:-1] | active[1:])).tolist():
+        for f in bad.tolist():
             a, b = f, f + 1
             a, b = (a, b) if active[a] and active[b] else (b, b) if active[b] else (a, a)
             while a > max(f - radius, 0) and active[a - 1]:

@@ -108,7 +108,7 @@ def test_contact_errors_match_an_independent_fk(sk02, walk):
 
 def test_weight_change_and_similar_neighbours_match_dense_tables(sk02, walk):
     from retarget.ik import continuity
-    from retarget.ik.passes import SIMILAR_GOAL_M, _weight_change, similar_neighbours
+    from retarget.ik.passes import SIMILAR_GOAL_M, weight_change, similar_neighbours
 
     rng = np.random.default_rng(11)
     T = walk.n_frames
@@ -118,7 +118,7 @@ def test_weight_change_and_similar_neighbours_match_dense_tables(sk02, walk):
     for c, ct in enumerate(cts):
         w[ct.frames, c] = ct.weights()
     bad = np.unique(rng.integers(0, T - 1, 120))
-    changed, w0, w1 = _weight_change(cts, activity(cts, T), bad)
+    changed, w0, w1 = weight_change(cts, activity(cts, T), bad)
     for k, f in enumerate(bad):  # the largest change, the lowest contact on a tie, -1 for none
         d = np.abs(w[f + 1] - w[f])
         c = int(np.argmax(d))

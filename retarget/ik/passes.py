@@ -260,7 +260,7 @@ def _row_at(ct: ContactTargets, f: int) -> int:
     return r if r < len(ct.frames) and ct.frames[r] == f else -1
 
 
-def _weight_change(contacts, act, bad) -> tuple:
+def weight_change(contacts, act, bad) -> tuple:
     """Per transition f -> f+1 of ``bad`` ((K,) sorted unique frames), the contact whose
     blend weight changes most (the lowest index on a tie) and its weight on f and f+1 (0
     where inactive); from the active pairs of those frames only.
@@ -325,7 +325,7 @@ def smooth_steps(clip: Clip, state: State, steps: continuity.Steps, warm: np.nda
     clip = _warm(clip)
     budget = int(SMOOTH_BUDGET * np.count_nonzero(good))
     # Ramps: a chain per (contact, direction), starting at the step nearest the window.
-    changed, w0, w1 = _weight_change(contacts, act, bad)
+    changed, w0, w1 = weight_change(contacts, act, bad)
     chains, claimed = [], np.zeros(T, dtype=bool)
     direction = np.where(w1 < w0, 1, -1)  # +1: the weight falls forward in time (ease-out)
     for k in np.argsort(bad * direction, kind="stable"):  # ease-outs forward, ease-ins backward
@@ -364,7 +364,7 @@ def smooth_steps(clip: Clip, state: State, steps: continuity.Steps, warm: np.nda
     # On ramps and between near frames: neighbour means, even and odd frames in turn.
     for _ in range(SMOOTH_ROUNDS):
         bad = _steps_over(steps, good)
-        bad = bad[near[bad] | (_weight_change(contacts, act, bad)[0] >= 0)]  # some weight changes
+        bad = bad[near[bad] | (weight_change(contacts, act, bad)[0] >= 0)]  # some weight changes
         if not len(bad) or budget <= 0:
             return
         before = steps.beyond()
@@ -407,6 +407,14 @@ def _ramp_run(ct: ContactTargets, f: int) -> np.ndarray | None:
     return None
 
 
+def steady_stretches(near: np.ndarray) -> np.ndarray:
+    """(T-1,) bool: the transitions of ``near`` (:func:`similar_neighbours`) in runs of at
+    least POLISH_STRETCH in a row, frames posing nearly the same problem (a held target,
+    a plant): where a step beyond the goals is not the goals' own."""
+    label = continuity.run_labels(near)  # frames joined by such transitions share a label
+    return near & (np.bincount(label)[label[:-1]] - 1 >= POLISH_STRETCH)
+
+
 def polish_steps(clip: Clip, state: State, steps: continuity.Steps, warm: np.ndarray, near: np.ndarray) -> None:
     """Steps still beyond their goals, the frames around each solved all at once.
 
@@ -433,13 +441,11 @@ def polish_steps(clip: Clip, state: State, steps: continuity.Steps, warm: np.nda
     act, contacts = clip.act, clip.contacts
     T = act.n_frames
     good = state.converged & act.active
-    # steady stretches: at least POLISH_STRETCH transitions in a row that pose nearly the same problem
-    label = continuity.run_labels(near)  # frames joined by such transitions share a label
-    steady = near & (np.bincount(label)[label[:-1]] - 1 >= POLISH_STRETCH)
+    steady = steady_stretches(near)
     tried = set()
     for reach in POLISH_REACH:
         bad = _steps_over(steps, good)
-        changed = _weight_change(contacts, act, bad)[0]
+        changed = weight_change(contacts, act, bad)[0]
         keep = steady[bad] | (changed >= 0)
         bad, changed = bad[keep], changed[keep]
         if not len(bad) or POLISH_STEPS <= 0:
