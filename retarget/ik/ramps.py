@@ -49,6 +49,9 @@ SCALE = 100.0
 REGULARISE = 1e-3
 #: SLSQP iterations at most per ramp (the results on the CMU cases settle within ~15)
 MAX_ITERATIONS = 20
+#: ... and per window of the stability check (``free`` frames: a fallback's filled start is
+#: often far from the result, 20 iterations left its constraints broken)
+CHECK_ITERATIONS = 60
 #: [m] a result must lower the ramp's largest excess by this much to be used
 GAIN_M = 1e-4
 #: [rad] the dofs may always jump this much beyond the input's change (a third of the
@@ -353,7 +356,7 @@ def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, 
     # a clip's result does not depend on where it runs (a worker, this process, Dask)
     with threadpool_limits(1):
         res = minimize(objective, x0, jac=objective_grad, bounds=bounds, method="SLSQP", constraints=constraints,
-                       options={"maxiter": MAX_ITERATIONS if free is None else 60, "ftol": 1e-9})
+                       options={"maxiter": MAX_ITERATIONS if free is None else CHECK_ITERATIONS, "ftol": 1e-9})
     q = np.clip(res.x[:-1].reshape(K, n), rp.lo, rp.hi)
     x = np.concatenate([q.ravel(), [0.0]])
     # SLSQP stops where it is when out of iterations (it is not monotone): judged here
