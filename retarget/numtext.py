@@ -255,13 +255,6 @@ def _shift_right(a: tuple, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return floor, fits, below
 
 
-def _shift_right_2(h, l, s):
-    """:func:`_shift_right` for two limbs and 0 <= s < 64."""
-    r = s.astype(U64)
-    floor = (l >> r) | (h << (U64(64) - r))
-    return floor, (h >> r) == U64(0), (l & ((U64(1) << r) - U64(1))) == U64(0)
-
-
 # ----------------------------------------------------------------------------- parsing
 def _lane_eq(w: np.ndarray, byte: int) -> np.ndarray:
     """0x80 in every byte lane of ``w`` equal to ``byte``, else 0 (exact, any lane value)."""

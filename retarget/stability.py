@@ -406,14 +406,9 @@ def _smooth_steps(clip, steps, out, ok, active, excess, max_jump):
         moved = []
         for a, b in windows:
             run = np.arange(a, b + 1)
-            cid = clip.act.table(run)[0]
-            start = None
-            for members in ramps.groups(clip.sk, clip.contacts, set(cid[cid >= 0].tolist())):
-                solved = ramps.minimax_ramp(clip, out, steps.p_in, steps.allow, run, members, start, free=fb[run],
-                                            jump_cap=max_jump)
-                start = solved if solved is not None else start
-            if start is not None:
-                out[run] = start
+            solved = ramps.minimax_groups(clip, out, steps.p_in, steps.allow, run, free=fb[run], jump_cap=max_jump)
+            if solved is not None:
+                out[run] = solved
                 moved.extend(run.tolist())
         if not windows:
             break

@@ -477,13 +477,9 @@ def _polish(clip: Clip, state: State, steps: continuity.Steps, warm: np.ndarray,
     act, contacts = clip.act, clip.contacts
     seeds = {}
     for run in runs:
-        cid = act.table(run)[0]
-        start = None  # the frames' angles, each group of their contacts polished in turn
-        for members in ramps.groups(clip.sk, contacts, set(cid[cid >= 0].tolist())):
-            polished = ramps.minimax_ramp(clip, state.angles, steps.p_in, steps.allow, run, members, start)
-            start = polished if polished is not None else start
-        if start is not None:
-            seeds.update(zip(run.tolist(), start))
+        polished = ramps.minimax_groups(clip, state.angles, steps.p_in, steps.allow, run)
+        if polished is not None:
+            seeds.update(zip(run.tolist(), polished))
     runs = [run for run in runs if int(run[0]) in seeds]
     if not runs:
         return

@@ -294,6 +294,19 @@ def groups(sk, contacts, members) -> list[set]:
     return out
 
 
+def minimax_groups(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, frames: np.ndarray,
+                   free: np.ndarray | None = None, jump_cap: float | None = None) -> np.ndarray | None:
+    """:func:`minimax_ramp` for each :func:`groups` of the contacts active on ``frames`` in
+    turn, each group from the result of the one before: (K, J, 3) [rad] the frames'
+    angles, or None when no group's result is used (arguments as :func:`minimax_ramp`)."""
+    cid = clip.act.table(frames)[0]
+    start = None
+    for members in groups(clip.sk, clip.contacts, set(cid[cid >= 0].tolist())):
+        solved = minimax_ramp(clip, angles, p_in, allow, frames, members, start, free, jump_cap)
+        start = solved if solved is not None else start
+    return start
+
+
 def minimax_ramp(clip, angles: np.ndarray, p_in: np.ndarray, allow: np.ndarray, frames: np.ndarray,
                  members, start: np.ndarray | None = None, free: np.ndarray | None = None,
                  jump_cap: float | None = None) -> np.ndarray | None:

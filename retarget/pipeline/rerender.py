@@ -212,7 +212,8 @@ def rerender_clip(clip_dir: Path, every: int | None = None, size: tuple | None =
     obstacles, contacts, feet = decorations(cfg, clip_dir, sk, original if original is not None else motion)
     every, size, video = preview_settings(every, size, video, table)
     paths = render_preview(
-        sk, motion, clip_dir / "preview", every=every, size=size, video=video, obstacles=obstacles, contacts=contacts, feet=feet,
+        sk, motion, clip_dir / "preview", every=every, size=size, video=video,
+        obstacles=obstacles, contacts=contacts, feet=feet,
         status=None if status is None else np.array(status), compare=original,
     )
     return [Path(p) for p in paths]
